@@ -1,0 +1,9 @@
+"""pipeline: design, fabricate and verify photon-trap reflectors.
+
+Stages are plain functions over plain data (see DESIGN.md): the design file
+(`pipeline.design`), the two tracers (`pipeline.trace`), the optimiser
+(`pipeline.ga`), the geometry stage (`pipeline.geometry`) and verification
+(`pipeline.verify`). The CLI (`pipeline.cli`) only wires them to files.
+"""
+
+__version__ = "0.1.0"

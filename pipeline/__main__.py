@@ -1,0 +1,3 @@
+from pipeline.cli.main import entry
+
+entry()

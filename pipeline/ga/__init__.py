@@ -1,0 +1,1 @@
+"""The optimiser stage: Fourier-chromosome GA (the paper's) and CMA-ES."""

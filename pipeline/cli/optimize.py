@@ -1,0 +1,73 @@
+"""`pipeline optimize DESIGN --out DIR`: the GA (or CMA-ES) stage.
+
+Settings come from the design's `[ga]` / `[surface]` sections; the options
+below override `[ga]` with the same checks.  Everything is validated before
+anything is written to DIR (exit 2 and one line otherwise).
+"""
+
+from __future__ import annotations
+
+import argparse
+import re
+
+
+def add_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("design", help="the design file (TOML)")
+    p.add_argument("--out", required=True, metavar="DIR", help="run folder to write")
+    p.add_argument("--generations", type=int, metavar="G", help="override [ga] generations")
+    p.add_argument("--population", type=int, metavar="P", help="override [ga] population")
+    p.add_argument("--photons", type=int, metavar="N", help="override [ga] photons per evaluation")
+    p.add_argument("--seed", type=int, metavar="S", help="override [ga] seed")
+    p.add_argument("--optimizer", choices=("ga", "cmaes"), help="override [ga] optimizer")
+    p.add_argument("--resume", action="store_true", help="continue from DIR/checkpoint.npz")
+    p.add_argument("--workers", type=int, default=1, metavar="N",
+                   help="local processes for the evaluation (default 1: this process, all cores)")
+    p.add_argument("--scheduler", metavar="ADDRESS",
+                   help="evaluate on a dask.distributed cluster, e.g. tcp://127.0.0.1:8786")
+    p.add_argument("--quiet", action="store_true", help="no progress bar, no summary line")
+
+
+def run(args) -> int:
+    import sys
+
+    from pipeline.design import load_design
+    from pipeline.errors import InputError
+    from pipeline.ga.settings import override
+
+    design = load_design(args.design)
+    design = design.replace(ga=override(
+        design.ga, source=args.design, generations=args.generations, population=args.population,
+        photons=args.photons, seed=args.seed, optimizer=args.optimizer))
+    if args.workers < 1:
+        raise InputError("command line", "--workers", f"must be >= 1, got {args.workers}")
+    if args.scheduler is not None and not re.fullmatch(r"(tcp|tls|inproc|ucx)://\S+", args.scheduler):
+        raise InputError("command line", "--scheduler",
+                         f"expected an address like tcp://HOST:PORT, got {args.scheduler!r}")
+
+    from pipeline.ga.run import optimize
+
+    total = design.ga.generations
+    if args.quiet:
+        result = optimize(design, args.out, resume=args.resume, workers=args.workers,
+                          scheduler=args.scheduler)
+    else:
+        from rich.console import Console
+        from rich.progress import (BarColumn, MofNCompleteColumn, Progress, TextColumn,
+                                   TimeElapsedColumn, TimeRemainingColumn)
+
+        console = Console(stderr=True)
+        with Progress(TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(),
+                      TextColumn("best {task.fields[best]}"), TimeElapsedColumn(),
+                      TextColumn("ETA"), TimeRemainingColumn(), console=console,
+                      transient=False) as bar:
+            task = bar.add_task(f"{design.name} ({design.ga.optimizer})", total=total + 1, best="-")
+
+            def on_generation(record, seconds):
+                bar.update(task, completed=record.generation + 1, best=f"{record.best:.4f}")
+
+            result = optimize(design, args.out, resume=args.resume, workers=args.workers,
+                              scheduler=args.scheduler, on_generation=on_generation)
+        print(f"{design.name}: efficiency {result.efficiency:.4f} +- {result.stderr:.4f} "
+              f"({result.photons} fresh photons), generation {result.generation}, "
+              f"{result.evaluations} evaluations -> {args.out}", file=sys.stderr)
+    return 0

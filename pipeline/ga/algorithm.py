@@ -1,0 +1,132 @@
+"""The genetic algorithm as an ask/tell loop (pycma style).
+
+``ask()`` gives the genes of the population to evaluate; ``tell(samples)``
+takes their fitness on M paired photon batches, ranks them with the sign
+test, and breeds the next population:
+
+1. rank (sign test, `sign_test.rank`), best first;
+2. survival: truncation to the top fraction (`selection.truncation`);
+3. elitism: the best `elites` are copied unchanged -- and evaluated again
+   with the next generation's photons, so a lucky draw does not stay on top;
+4. mating: survivors choose partners with probability proportional to
+   fitness (`mating.fitness_proportional_pairs`);
+5. recombination: Toledo blend crossover (`crossover.toledo_crossover`);
+6. mutation (`mutation.uniform_mutation`).
+
+All randomness comes from the one `numpy.random.Generator` given to the
+constructor.  `state()` / `restore()` round-trip the loop through plain
+arrays and JSON-able values, for checkpoints.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from pipeline.ga import crossover, mating, mutation, selection, sign_test
+
+
+@dataclass(frozen=True)
+class GenerationRecord:
+    """What one `tell` learnt: generation 0 is the initial population."""
+
+    generation: int
+    best: float
+    mean: float
+    std: float
+    evaluations: int
+
+
+class GeneticAlgorithm:
+    """The paper's GA over a fixed-size real chromosome.
+
+    Parameters
+    ----------
+    genes : (P, G) float
+        The initial population's chromosomes.
+    settings : GASettings
+        ``generations, survival, elites, mutation_rate``.
+    mutation_size : float
+        Largest mutation of a gene, in gene units (mm).
+    rng : numpy.random.Generator
+    """
+
+    kind = "ga"
+
+    def __init__(self, genes: np.ndarray, settings, mutation_size: float,
+                 rng: np.random.Generator):
+        self.genes = np.array(genes, dtype=np.float64)
+        if self.genes.ndim != 2 or self.genes.shape[0] < 2:
+            raise ValueError(f"expected genes of shape (P >= 2, G), got {self.genes.shape}")
+        self.settings = settings
+        self.mutation_size = float(mutation_size)
+        self.rng = rng
+        self.generation = -1          # last generation told; -1 before the initial one
+        self.evaluations = 0
+        self.best_genes = self.genes[0].copy()
+        self.best_fitness = float("nan")
+
+    # ---- ask / tell ---------------------------------------------------------
+
+    def ask(self) -> np.ndarray:
+        """Genes ``(P, G)`` of the population to evaluate next (a copy)."""
+        return self.genes.copy()
+
+    def tell(self, samples: np.ndarray) -> GenerationRecord:
+        """Rank the asked population by its fitness samples ``(P, M)`` and breed the next."""
+        samples = np.asarray(samples, dtype=np.float64)
+        P = self.genes.shape[0]
+        if samples.ndim != 2 or samples.shape[0] != P:
+            raise ValueError(f"expected samples of shape ({P}, M), got {samples.shape}")
+        fitness = samples.mean(axis=1)
+        order = sign_test.rank(samples)
+        self.generation += 1
+        self.evaluations += P
+        self.best_genes = self.genes[order[0]].copy()
+        self.best_fitness = float(fitness[order[0]])
+        record = GenerationRecord(self.generation, self.best_fitness, float(fitness.mean()),
+                                  float(fitness.std()), self.evaluations)
+        self.genes = self._breed(order, fitness)
+        return record
+
+    def stop(self) -> bool:
+        return self.generation >= self.settings.generations
+
+    def result(self) -> tuple[np.ndarray, float]:
+        """(genes, fitness) of the best individual of the last generation told."""
+        return self.best_genes.copy(), self.best_fitness
+
+    def _breed(self, order: np.ndarray, fitness: np.ndarray) -> np.ndarray:
+        s = self.settings
+        P = self.genes.shape[0]
+        survivors = selection.truncation(order, s.survival)
+        elites = self.genes[order[:s.elites]]
+        n_children = P - elites.shape[0]
+        pairs = mating.fitness_proportional_pairs(fitness[survivors], (n_children + 1) // 2, self.rng)
+        parents = self.genes[survivors]
+        children = crossover.toledo_crossover(parents[pairs[:, 0]], parents[pairs[:, 1]], self.rng)
+        children = mutation.uniform_mutation(children[:n_children], s.mutation_rate,
+                                             self.mutation_size, self.rng)
+        return np.concatenate([elites, children])
+
+    # ---- checkpoint -----------------------------------------------------------
+
+    def state(self) -> tuple[dict[str, np.ndarray], dict]:
+        """(arrays, JSON-able meta) from which `restore` rebuilds this exact loop."""
+        arrays = {"genes": self.genes, "best_genes": self.best_genes}
+        meta = {"generation": self.generation, "evaluations": self.evaluations,
+                "best_fitness": self.best_fitness, "rng": self.rng.bit_generator.state,
+                "mutation_size": self.mutation_size}
+        return arrays, meta
+
+    @classmethod
+    def restore(cls, arrays: dict, meta: dict, settings) -> "GeneticAlgorithm":
+        bitgen = getattr(np.random, meta["rng"]["bit_generator"])()
+        bitgen.state = meta["rng"]
+        ga = cls(arrays["genes"], settings, meta["mutation_size"], np.random.Generator(bitgen))
+        ga.generation = int(meta["generation"])
+        ga.evaluations = int(meta["evaluations"])
+        ga.best_genes = np.array(arrays["best_genes"], dtype=np.float64)
+        ga.best_fitness = float(meta["best_fitness"])
+        return ga

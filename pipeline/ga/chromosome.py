@@ -1,0 +1,89 @@
+"""The chromosome: real 2-D Fourier coefficients of the heightfield's z grid.
+
+`FourierChromosome(nx, ny, modes)` maps a ``(ny, nx)`` height grid to a gene
+vector and back.  The transform is numpy's real FFT with ``norm="forward"``,
+so a gene is an amplitude in mm (the DC gene is the mean height).
+
+Only independent real numbers are genes: the real FFT of a real grid keeps
+Hermitian redundancy in the columns ``kx = 0`` (and ``kx = nx/2`` for even
+``nx``); there only ``ky >= 0`` is kept, and self-conjugate coefficients keep
+just their real part.  With every mode kept the map is a bijection between
+real grids and genes (``decode(encode(z)) == z`` to rounding).
+
+With ``modes = K > 0`` only ``|ky| < K, kx < K`` are kept: ``(2K-1)^2`` genes,
+a band-limited (smooth) surface.  Genes are ordered from low to high
+frequency (by ``max(|ky|, kx)``), so the one-point crossover swaps the fine
+detail of the parents and blends one mode.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+class FourierChromosome:
+    """Encode/decode heightfields on a fixed ``(ny, nx)`` grid.
+
+    Parameters
+    ----------
+    nx, ny : int
+        Grid nodes along x and y.
+    modes : int
+        Keep the lowest ``K x K`` modes (``|ky| < K``, ``kx < K``); 0 keeps all.
+    """
+
+    def __init__(self, nx: int, ny: int, modes: int = 0):
+        self.nx, self.ny, self.modes = int(nx), int(ny), int(modes)
+        self.ncol = self.nx // 2 + 1
+        herm_cols = {0} | ({self.nx // 2} if self.nx % 2 == 0 else set())
+        entries = []  # (order key, row, col, part)
+        for c in range(self.ncol):
+            for r in range(self.ny):
+                ky = r if r <= self.ny // 2 else r - self.ny
+                if self.modes and (abs(ky) >= self.modes or c >= self.modes):
+                    continue
+                self_conj = (2 * r) % self.ny == 0
+                if c in herm_cols and ky < 0 and not self_conj:
+                    continue  # the conjugate of (-ky, c): not independent
+                key = (max(abs(ky), c), abs(ky) + c, c, ky)
+                entries.append((key, r, c, 0))
+                if not (c in herm_cols and self_conj):
+                    entries.append((key, r, c, 1))
+        entries.sort(key=lambda e: (e[0], e[3]))
+        self.rows = np.array([e[1] for e in entries], dtype=np.intp)
+        self.cols = np.array([e[2] for e in entries], dtype=np.intp)
+        self.imag = np.array([e[3] == 1 for e in entries], dtype=bool)
+        # Hermitian partners to fill on decode: (row, col) -> ((-row) % ny, col).
+        herm = [(r, c) for _, r, c, p in entries
+                if p == 0 and c in herm_cols and (2 * r) % self.ny != 0]
+        self._herm_r = np.array([h[0] for h in herm], dtype=np.intp)
+        self._herm_c = np.array([h[1] for h in herm], dtype=np.intp)
+
+    @property
+    def size(self) -> int:
+        """Number of genes."""
+        return int(self.rows.size)
+
+    def encode(self, z: np.ndarray) -> np.ndarray:
+        """Genes of one grid ``(ny, nx)`` or a batch ``(P, ny, nx)`` -> ``(G,)`` / ``(P, G)``."""
+        z = np.asarray(z, dtype=np.float64)
+        if z.shape[-2:] != (self.ny, self.nx):
+            raise ValueError(f"expected z of shape (..., {self.ny}, {self.nx}), got {z.shape}")
+        spec = np.fft.rfft2(z, norm="forward")
+        sel = spec[..., self.rows, self.cols]
+        return np.where(self.imag, sel.imag, sel.real)
+
+    def decode(self, genes: np.ndarray) -> np.ndarray:
+        """Grid ``(ny, nx)`` of genes ``(G,)``, or ``(P, ny, nx)`` of ``(P, G)``."""
+        genes = np.asarray(genes, dtype=np.float64)
+        if genes.shape[-1] != self.size:
+            raise ValueError(f"expected genes of shape (..., {self.size}), got {genes.shape}")
+        lead = genes.shape[:-1]
+        spec = np.zeros(lead + (self.ny, self.ncol), dtype=np.complex128)
+        re = ~self.imag
+        spec[..., self.rows[re], self.cols[re]] += genes[..., re]
+        spec[..., self.rows[self.imag], self.cols[self.imag]] += 1j * genes[..., self.imag]
+        if self._herm_r.size:
+            spec[..., (-self._herm_r) % self.ny, self._herm_c] = np.conj(
+                spec[..., self._herm_r, self._herm_c])
+        return np.fft.irfft2(spec, s=(self.ny, self.nx), norm="forward")

@@ -1,0 +1,144 @@
+"""Fitness evaluation of a whole population, locally or on a Dask cluster.
+
+The problem is a batch problem (pymoo style): `Evaluator.samples(zs, seed)`
+takes the heightfields ``(P, ny, nx)`` of one generation and returns their
+fitness on M paired photon batches ``(P, M)``.  Every individual sees the
+same photons (photon ids ``0 .. photons-1`` of `seed`'s counter-based
+stream), so splitting the population into chunks -- across processes
+(`workers`) or Dask tasks -- cannot change any number.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+
+import numpy as np
+
+log = logging.getLogger(__name__)
+
+
+def evaluate_chunk(scene, x: np.ndarray, y: np.ndarray, zs: np.ndarray, photons: int,
+                   seed: int, batches: int) -> np.ndarray:
+    """Detected photons per batch ``(p, M)`` int64 for heightfields ``zs`` ``(p, ny, nx)``."""
+    from pipeline.trace.kernel import trace_population
+
+    result = trace_population(scene, x, y, zs, photons=photons, seed=seed, batches=batches)
+    return np.asarray(result.detected_by_batch, dtype=np.int64)
+
+
+def _set_threads(n: int) -> None:  # process-pool initializer
+    import numba
+
+    numba.set_num_threads(max(1, min(n, numba.config.NUMBA_NUM_THREADS)))
+
+
+class Evaluator:
+    """Base: fitness samples of a population on a fixed scene and grid.
+
+    Parameters
+    ----------
+    scene : pipeline.trace.scene.Scene
+    x : (nx,) float, mm
+    y : (ny,) float, mm
+    photons : int
+        Photons per individual per generation.
+    batches : int
+        M, the paired samples per individual (`photons` must split evenly).
+    """
+
+    def __init__(self, scene, x, y, photons: int, batches: int):
+        if photons % batches:
+            raise ValueError(f"expected photons divisible by batches, got {photons} and {batches}")
+        self.scene = scene
+        self.x = np.ascontiguousarray(x, dtype=np.float64)
+        self.y = np.ascontiguousarray(y, dtype=np.float64)
+        self.photons, self.batches = int(photons), int(batches)
+
+    def detected(self, zs: np.ndarray, seed: int) -> np.ndarray:
+        raise NotImplementedError
+
+    def samples(self, zs: np.ndarray, seed: int) -> np.ndarray:
+        """Fitness per batch ``(P, M)``: detected / photons-per-batch."""
+        zs = np.ascontiguousarray(zs, dtype=np.float64)
+        expected = (self.y.size, self.x.size)
+        if zs.ndim != 3 or zs.shape[1:] != expected:
+            raise ValueError(f"expected zs of shape (P, {expected[0]}, {expected[1]}), got {zs.shape}")
+        det = self.detected(zs, int(seed))
+        return det / (self.photons // self.batches)
+
+    def close(self) -> None:
+        pass
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+
+class LocalEvaluator(Evaluator):
+    """In this process (``workers = 1``, numba uses every core) or a pool of processes."""
+
+    def __init__(self, scene, x, y, photons: int, batches: int, workers: int = 1):
+        super().__init__(scene, x, y, photons, batches)
+        self.workers = int(workers)
+        self._pool = None
+        if self.workers > 1:
+            import concurrent.futures
+            import multiprocessing
+
+            threads = max(1, (os.cpu_count() or 1) // self.workers)
+            self._pool = concurrent.futures.ProcessPoolExecutor(
+                self.workers, mp_context=multiprocessing.get_context("spawn"),
+                initializer=_set_threads, initargs=(threads,))
+
+    def detected(self, zs, seed):
+        if self._pool is None:
+            return evaluate_chunk(self.scene, self.x, self.y, zs, self.photons, seed, self.batches)
+        chunks = np.array_split(np.arange(zs.shape[0]), self.workers)
+        futures = [self._pool.submit(evaluate_chunk, self.scene, self.x, self.y, zs[c],
+                                     self.photons, seed, self.batches) for c in chunks if c.size]
+        return np.concatenate([f.result() for f in futures])
+
+    def close(self):
+        if self._pool is not None:
+            self._pool.shutdown()
+            self._pool = None
+
+
+class DaskEvaluator(Evaluator):
+    """On an existing dask.distributed cluster at `address` (``tcp://HOST:PORT``).
+
+    The population is cut into one chunk per worker thread; each chunk is a
+    task calling `evaluate_chunk`, so the numbers equal a local run's.
+    """
+
+    def __init__(self, scene, x, y, photons: int, batches: int, address: str,
+                 timeout: float = 30.0):
+        super().__init__(scene, x, y, photons, batches)
+        try:
+            from distributed import Client
+        except ImportError as exc:  # pragma: no cover - the dask extra is missing
+            raise RuntimeError("--scheduler needs dask.distributed: pip install 'reflector-pipeline[dask]'") from exc
+        self.client = Client(address, timeout=timeout)
+        self._scene = self.client.scatter(scene, broadcast=True)
+
+    def detected(self, zs, seed):
+        threads = sum(self.client.nthreads().values()) or 1
+        chunks = [c for c in np.array_split(np.arange(zs.shape[0]), threads) if c.size]
+        futures = [self.client.submit(evaluate_chunk, self._scene, self.x, self.y, zs[c],
+                                      self.photons, seed, self.batches, pure=False)
+                   for c in chunks]
+        return np.concatenate(self.client.gather(futures))
+
+    def close(self):
+        self.client.close()
+
+
+def make_evaluator(scene, x, y, photons: int, batches: int, workers: int = 1,
+                   scheduler: str | None = None) -> Evaluator:
+    """A `DaskEvaluator` when `scheduler` is given, else a `LocalEvaluator`."""
+    if scheduler:
+        return DaskEvaluator(scene, x, y, photons, batches, scheduler)
+    return LocalEvaluator(scene, x, y, photons, batches, workers)

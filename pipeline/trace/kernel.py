@@ -1,0 +1,547 @@
+"""Tracer 1: the fast heightfield kernel (numba).
+
+The reflector is a heightfield on an `nx x ny` rectilinear node grid (any
+spacing).  Each cell ``[x[i], x[i+1]] x [y[j], y[j+1]]`` is two triangles
+split along the diagonal from ``(x[i], y[j])`` to ``(x[i+1], y[j+1])``:
+
+- triangle 0: (i, j), (i+1, j), (i+1, j+1)  -- the half where v <= u
+- triangle 1: (i, j), (i+1, j+1), (i, j+1)  -- the half where v >= u
+
+with (u, v) the cell-local coordinates in [0, 1].  Each triangle is stored
+as its plane ``z = a x + b y + c``, so a ray/triangle test is one division
+and a half-plane test; it is exact for the triangulated surface.
+
+A ray only visits the cells its xy-projection crosses (2-D DDA over the
+rectilinear grid), and only during the part of the ray that lies inside the
+heightfield's z-slab ``[min z, max z]``; within a cell the triangles are
+tested only when the ray's z-range in the cell overlaps the cell's.  The
+window and the four walls are analytic planes.  Photons are independent
+(numba ``prange``); each draws from the counter-based stream of
+`pipeline.trace.sources`, so results do not depend on the thread count.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+from numba import njit, prange
+
+from pipeline.surface_io import Heightfield
+from pipeline.trace.result import TraceResult, outcome_counts
+from pipeline.trace.scene import (
+    P_DEPTH, P_FACE, P_HEIGHT, P_MAXREF, P_R_REFLECTOR, P_R_WALLS, P_R_WINDOW, P_SOURCE,
+    P_SENSOR_EFF, P_U0, P_U1, P_V0, P_V1, P_WIDTH, REFLECTOR, WINDOW, X0, X1, Y0, Y1,
+    Scene,
+)
+from pipeline.trace.sources import DRAW_SENSOR, DRAW_SURVIVAL, start_photon, stream_key, uniform
+
+# Per-photon outcome codes.
+OUT_DETECTED, OUT_ABSORBED, OUT_LIMIT, OUT_ESCAPED = 0, 1, 2, 3
+
+#: A hit closer than this (mm along the unit ray) is the surface the photon
+#: starts on, not a new hit.
+T_MIN = 1e-9
+#: Slack (mm) on the cell t-range and on the heightfield's z-slab, so that a
+#: ray grazing a cell boundary still finds its triangle.
+T_SLACK = 1e-9
+#: How far above the wall height a wall hit still counts as inside the box.
+WALL_TOP_SLACK = 1e-6
+INF = np.inf
+
+
+def heightfield_planes(x: np.ndarray, y: np.ndarray, z: np.ndarray):
+    """Per-cell triangle planes and z-ranges of a heightfield.
+
+    Parameters
+    ----------
+    x : (nx,) float, mm
+    y : (ny,) float, mm
+    z : (..., ny, nx) float, mm
+
+    Returns
+    -------
+    planes : (..., ny-1, nx-1, 2, 3) float64
+        (a, b, c) of ``z = a x + b y + c`` for triangles 0 and 1 of each cell.
+    cell_min, cell_max : (..., ny-1, nx-1) float64
+    """
+    x = np.asarray(x, dtype=np.float64)
+    y = np.asarray(y, dtype=np.float64)
+    z = np.asarray(z, dtype=np.float64)
+    z00 = z[..., :-1, :-1]
+    z10 = z[..., :-1, 1:]   # x + 1
+    z01 = z[..., 1:, :-1]   # y + 1
+    z11 = z[..., 1:, 1:]
+    hx = np.diff(x)[None, :]
+    hy = np.diff(y)[:, None]
+    xi = x[:-1][None, :]
+    yj = y[:-1][:, None]
+    planes = np.empty(z00.shape + (2, 3))
+    a0 = (z10 - z00) / hx
+    b0 = (z11 - z10) / hy
+    a1 = (z11 - z01) / hx
+    b1 = (z01 - z00) / hy
+    planes[..., 0, 0] = a0
+    planes[..., 0, 1] = b0
+    planes[..., 0, 2] = z00 - a0 * xi - b0 * yj
+    planes[..., 1, 0] = a1
+    planes[..., 1, 1] = b1
+    planes[..., 1, 2] = z00 - a1 * xi - b1 * yj
+    corners = np.stack([z00, z10, z01, z11])
+    return (np.ascontiguousarray(planes), np.ascontiguousarray(corners.min(axis=0)),
+            np.ascontiguousarray(corners.max(axis=0)))
+
+
+def cell_lookup(nodes: np.ndarray) -> np.ndarray:
+    """A bucket table that finds a point's interval without a binary search.
+
+    Bucket b covers ``[nodes[0] + b * w, nodes[0] + (b + 1) * w)`` with
+    ``w = span / (4 * intervals)``; it stores the interval holding the bucket's
+    start, so `_locate` steps forward at most a few intervals (exactly zero or
+    one on a uniform grid).  Binary search costs ~50 ns here from branch
+    mispredictions; this costs a few.
+    """
+    nodes = np.asarray(nodes, dtype=np.float64)
+    n_buckets = 4 * (nodes.size - 1)
+    starts = nodes[0] + (nodes[-1] - nodes[0]) * np.arange(n_buckets) / n_buckets
+    idx = np.searchsorted(nodes, starts, side="right") - 1
+    return np.clip(idx, 0, nodes.size - 2).astype(np.int64)
+
+
+@njit(cache=True, inline="always")
+def _locate(nodes, lut, p):
+    """Index k of the interval [nodes[k], nodes[k+1]] holding p (clamped)."""
+    n_buckets = lut.size
+    b = int((p - nodes[0]) * (n_buckets / (nodes[-1] - nodes[0])))
+    if b < 0:
+        return 0
+    if b >= n_buckets:
+        return nodes.size - 2
+    k = lut[b]
+    while k < nodes.size - 2 and nodes[k + 1] <= p:
+        k += 1
+    return k
+
+
+@njit(cache=True, inline="always")
+def _nearest_plane(width, depth, ox, oy, oz, dx, dy, dz):
+    """Nearest of the window and the four walls along the ray: (t, surface id).
+
+    Selects rather than branches: the signs of a photon's direction are
+    random, and mispredicted branches cost more than the arithmetic.
+    """
+    tz = -oz / dz if dz < 0.0 else INF
+    tx = ((width if dx > 0.0 else 0.0) - ox) / dx if dx != 0.0 else INF
+    ty = ((depth if dy > 0.0 else 0.0) - oy) / dy if dy != 0.0 else INF
+    sx = X1 if dx > 0.0 else X0
+    sy = Y1 if dy > 0.0 else Y0
+    t, s = (tz, WINDOW) if tz <= tx else (tx, sx)
+    if ty < t:
+        t, s = ty, sy
+    return t, (s if t < INF else -1)
+
+
+@njit(cache=True, inline="always")
+def _face_uv(s, x, y, z):
+    """A point on surface s in that face's (u, v): window (x, y); x0/x1 (y, z); y0/y1 (x, z)."""
+    if s == WINDOW:
+        return x, y
+    if s == X0 or s == X1:
+        return y, z
+    return x, z
+
+
+@njit(cache=True)
+def trace_block(params, xs, ys, lx, ly, wx, wy, planes, cmin, cmax, zlo, zhi, key,
+                first, count, outcome, reflections, segments, path):
+    """Trace photons first .. first+count-1 through one heightfield trap.
+
+    The whole bounce loop, heightfield search included, is written out in
+    this one function on purpose: numba reference-counts (atomically) every
+    array passed to a call, inlined or not, and per segment that cost more
+    than the tracing.  Scalar-only helpers are fine.
+
+    Parameters
+    ----------
+    params : (N_PARAMS,) float
+        `Scene.params`.
+    xs, ys : (nx,), (ny,) float
+        Grid nodes, mm.
+    lx, ly : int arrays
+        `cell_lookup(xs)`, `cell_lookup(ys)`.
+    wx, wy : (nx-1,), (ny-1,) float
+        Cell widths.
+    planes, cmin, cmax :
+        From `heightfield_planes`.
+    zlo, zhi : float
+        The heightfield's min and max height.
+    outcome, reflections, segments : (count,) int arrays
+        Filled with each photon's outcome code (OUT_*), reflections made before
+        its end, and straight segments traced.
+    path : (m, 3) float
+        With m > 0 (and count == 1): filled with the start point and up to
+        m - 1 interaction points.  Pass an empty (0, 3) array otherwise.
+
+    Returns
+    -------
+    int
+        Points recorded into `path` for the last photon.
+    """
+    width, depth, height = params[P_WIDTH], params[P_DEPTH], params[P_HEIGHT]
+    face = int(params[P_FACE])
+    u0, u1, v0, v1 = params[P_U0], params[P_U1], params[P_V0], params[P_V1]
+    source = int(params[P_SOURCE])
+    max_ref = int(params[P_MAXREF])
+    r_reflector, r_walls, r_window = params[P_R_REFLECTOR], params[P_R_WALLS], params[P_R_WINDOW]
+    sensor_eff = params[P_SENSOR_EFF]
+    nx1 = xs.size - 1
+    ny1 = ys.size - 1
+    x_first, y_first = xs[0], ys[0]
+    x_scale = lx.size / (xs[nx1] - xs[0])
+    y_scale = ly.size / (ys[ny1] - ys[0])
+    n_path = path.shape[0]
+    rec = 0
+    for q in range(count):
+        photon = first + q
+        ox, oy, oz, dx, dy, dz = start_photon(width, depth, source, face == WINDOW,
+                                              u0, u1, v0, v1, key, photon)
+        rec = 0
+        if n_path > 0:
+            path[0, 0], path[0, 1], path[0, 2] = ox, oy, oz
+            rec = 1
+        nref = 0
+        nseg = 0
+        skip = -1
+        result = OUT_ESCAPED
+        while True:
+            nseg += 1
+            t_plane, s = _nearest_plane(width, depth, ox, oy, oz, dx, dy, dz)
+
+            # ---- heightfield: nearest triangle hit before t_plane ----------
+            tri = -1
+            t_hit = INF
+            # Clip the ray to the heightfield's z-slab.
+            t0 = T_MIN
+            t1 = t_plane
+            slab = True
+            if dz != 0.0:
+                ta = (zlo - T_SLACK - oz) / dz
+                tb = (zhi + T_SLACK - oz) / dz
+                t0 = max(t0, min(ta, tb))
+                t1 = min(t1, max(ta, tb))
+            elif oz < zlo - T_SLACK or oz > zhi + T_SLACK:
+                slab = False
+            if slab and t0 <= t1:
+                # Locate the entry cell with the bucket tables.
+                px = ox + t0 * dx
+                py = oy + t0 * dy
+                b = int((px - x_first) * x_scale)
+                i = 0 if b < 0 else (nx1 - 1 if b >= lx.size else lx[b])
+                while i < nx1 - 1 and xs[i + 1] <= px:
+                    i += 1
+                b = int((py - y_first) * y_scale)
+                j = 0 if b < 0 else (ny1 - 1 if b >= ly.size else ly[b])
+                while j < ny1 - 1 and ys[j + 1] <= py:
+                    j += 1
+                # 2-D DDA over the rectilinear grid: tx, ty are where the ray
+                # leaves the current column / row.
+                step_i = 1 if dx > 0.0 else -1
+                step_j = 1 if dy > 0.0 else -1
+                adx = abs(1.0 / dx) if dx != 0.0 else INF
+                ady = abs(1.0 / dy) if dy != 0.0 else INF
+                tx = (xs[i + 1 if dx > 0.0 else i] - ox) / dx if dx != 0.0 else INF
+                ty = (ys[j + 1 if dy > 0.0 else j] - oy) / dy if dy != 0.0 else INF
+                tc = t0
+                while True:
+                    tn = min(tx, ty, t1)
+                    za = oz + dz * tc
+                    zb = oz + dz * tn
+                    if max(za, zb) + T_SLACK >= cmin[j, i] and min(za, zb) - T_SLACK <= cmax[j, i]:
+                        base = 2 * (j * nx1 + i)
+                        for k in range(2):
+                            if base + k == skip:
+                                continue  # a plane meets a ray leaving it only at its start
+                            a_ = planes[j, i, k, 0]
+                            b_ = planes[j, i, k, 1]
+                            denom = dz - a_ * dx - b_ * dy
+                            if denom == 0.0:
+                                continue
+                            t = (a_ * ox + b_ * oy + planes[j, i, k, 2] - oz) / denom
+                            if t < T_MIN or t < tc - T_SLACK or t > tn + T_SLACK or t >= t_hit:
+                                continue
+                            # Side of the diagonal (x[i], y[j]) -> (x[i+1], y[j+1]):
+                            # >= 0 is triangle 0 (v <= u), <= 0 triangle 1.
+                            side = (ox + t * dx - xs[i]) * wy[j] - (oy + t * dy - ys[j]) * wx[i]
+                            tol = 1e-9 * wx[i] * wy[j]
+                            if (side >= -tol) if k == 0 else (side <= tol):
+                                t_hit = t
+                                tri = base + k
+                        if tri >= 0:
+                            break
+                    if tn >= t1:
+                        break
+                    if tx <= ty:
+                        i += step_i
+                        if i < 0 or i >= nx1:
+                            break
+                        tx += wx[i] * adx
+                    else:
+                        j += step_j
+                        if j < 0 or j >= ny1:
+                            break
+                        ty += wy[j] * ady
+                    tc = tn
+            # ---- end of the heightfield search -----------------------------
+
+            if tri >= 0:
+                t = t_hit
+                s = REFLECTOR
+            else:
+                t = t_plane
+            if s < 0:
+                result = OUT_ESCAPED
+                break
+            hx = ox + t * dx
+            hy = oy + t * dy
+            hz = oz + t * dz
+            if s != REFLECTOR:
+                # Snap onto the analytic plane hit.
+                if s == WINDOW:
+                    hz = 0.0
+                elif s == X0:
+                    hx = 0.0
+                elif s == X1:
+                    hx = width
+                elif s == Y0:
+                    hy = 0.0
+                else:
+                    hy = depth
+                if s != WINDOW and hz > height + WALL_TOP_SLACK:
+                    result = OUT_ESCAPED  # above the walls: out of the box
+                    break
+            if rec < n_path:
+                path[rec, 0], path[rec, 1], path[rec, 2] = hx, hy, hz
+                rec += 1
+            if s == face:
+                fu, fv = _face_uv(s, hx, hy, hz)
+                if u0 <= fu <= u1 and v0 <= fv <= v1:
+                    if sensor_eff < 1.0 and uniform(key, photon, DRAW_SENSOR) >= sensor_eff:
+                        result = OUT_ABSORBED
+                    else:
+                        result = OUT_DETECTED
+                    break
+            nref += 1
+            if nref > max_ref:
+                nref -= 1
+                result = OUT_LIMIT
+                break
+            if s == REFLECTOR:
+                r = r_reflector
+            elif s == WINDOW:
+                r = r_window
+            else:
+                r = r_walls
+            if r < 1.0 and uniform(key, photon, DRAW_SURVIVAL + nref) >= r:
+                result = OUT_ABSORBED
+                break
+            ox, oy, oz = hx, hy, hz
+            if s == REFLECTOR:
+                cell = tri // 2
+                k = tri - 2 * cell
+                j = cell // nx1
+                i = cell - j * nx1
+                a_ = planes[j, i, k, 0]
+                b_ = planes[j, i, k, 1]
+                inv = 1.0 / np.sqrt(a_ * a_ + b_ * b_ + 1.0)
+                nx_, ny_, nz_ = a_ * inv, b_ * inv, -inv  # unit normal, facing down
+                dn = 2.0 * (dx * nx_ + dy * ny_ + dz * nz_)
+                dx -= dn * nx_
+                dy -= dn * ny_
+                dz -= dn * nz_
+                norm = 1.0 / np.sqrt(dx * dx + dy * dy + dz * dz)
+                dx *= norm
+                dy *= norm
+                dz *= norm
+                skip = tri
+            else:
+                if s == WINDOW:
+                    dz = -dz
+                elif s == X0 or s == X1:
+                    dx = -dx
+                else:
+                    dy = -dy
+                skip = -1
+        outcome[q] = result
+        reflections[q] = nref
+        segments[q] = nseg
+    return rec
+
+
+#: Photons per block of the parallel loops: big enough that per-call array
+#: reference counts vanish, small enough to balance two cores.
+BLOCK = 64
+
+
+@njit(cache=True, parallel=True)
+def _trace_many(params, xs, ys, lx, ly, wx, wy, planes, cmin, cmax, zlo, zhi, key, first, n):
+    outcome = np.empty(n, dtype=np.int8)
+    nref = np.empty(n, dtype=np.int16)
+    nseg = np.empty(n, dtype=np.int32)
+    no_path = np.empty((0, 3))
+    n_blocks = (n + BLOCK - 1) // BLOCK
+    for blk in prange(n_blocks):
+        lo = blk * BLOCK
+        hi = min(n, lo + BLOCK)
+        trace_block(params, xs, ys, lx, ly, wx, wy, planes, cmin, cmax, zlo, zhi, key,
+                    first + lo, hi - lo, outcome[lo:hi], nref[lo:hi], nseg[lo:hi], no_path)
+    return outcome, nref, nseg
+
+
+@njit(cache=True, parallel=True)
+def _trace_population(params, xs, ys, lx, ly, wx, wy, planes, cmin, cmax, zlo, zhi, key,
+                      n, batches):
+    n_ind = planes.shape[0]
+    n_blocks = (n + BLOCK - 1) // BLOCK
+    outcome = np.empty((n_ind, n), dtype=np.int8)
+    nref = np.empty((n_ind, n), dtype=np.int16)
+    nseg = np.empty((n_ind, n), dtype=np.int32)
+    no_path = np.empty((0, 3))
+    for job in prange(n_ind * n_blocks):
+        ind = job // n_blocks
+        lo = (job - ind * n_blocks) * BLOCK
+        hi = min(n, lo + BLOCK)
+        trace_block(params, xs, ys, lx, ly, wx, wy, planes[ind], cmin[ind], cmax[ind],
+                    zlo[ind], zhi[ind], key, lo, hi - lo, outcome[ind, lo:hi],
+                    nref[ind, lo:hi], nseg[ind, lo:hi], no_path)
+    det = np.zeros((n_ind, batches), dtype=np.int64)
+    for ind in range(n_ind):
+        for photon in range(n):
+            if outcome[ind, photon] == OUT_DETECTED:
+                det[ind, (photon * batches) // n] += 1
+    return det, nseg
+
+
+def _grid(x, y) -> tuple:
+    """The grid arrays every kernel entry takes: (xs, ys, lx, ly, wx, wy)."""
+    x = np.ascontiguousarray(x, dtype=np.float64)
+    y = np.ascontiguousarray(y, dtype=np.float64)
+    return x, y, cell_lookup(x), cell_lookup(y), np.diff(x), np.diff(y)
+
+
+def _prepare(hf: Heightfield):
+    """Grid arrays, planes, cell bounds and z-range of one heightfield."""
+    grid = _grid(hf.x, hf.y)
+    z = np.ascontiguousarray(hf.z, dtype=np.float64)
+    if z.shape != (grid[1].size, grid[0].size):
+        raise ValueError(f"expected z of shape (ny, nx) = ({grid[1].size}, {grid[0].size}), "
+                         f"got {z.shape}")
+    planes, cmin, cmax = heightfield_planes(grid[0], grid[1], z)
+    return grid + (planes, cmin, cmax, float(z.min()), float(z.max()))
+
+
+def trace_heightfield(scene: Scene, hf: Heightfield, photons: int, seed: int,
+                      first_photon: int = 0) -> TraceResult:
+    """Trace `photons` photons through the trap whose reflector is `hf`.
+
+    Parameters
+    ----------
+    scene : Scene
+    hf : Heightfield
+        Heights in (0, scene.height], mm, on a grid spanning the window.
+    photons : int
+        Number of photons generated.
+    seed : int
+        The stream's seed (>= 0).  Photon ids run from `first_photon`, so
+        consecutive calls with consecutive ranges continue one stream.
+    """
+    if photons < 1:
+        raise ValueError(f"expected photons >= 1, got {photons}")
+    prepared = _prepare(hf)
+    start = time.perf_counter()
+    outcome, nref, nseg = _trace_many(scene.params, *prepared, np.uint64(stream_key(seed)),
+                                      first_photon, photons)
+    seconds = time.perf_counter() - start
+    counts = outcome_counts(outcome, nref, scene.max_reflections)
+    return TraceResult(engine="kernel", photons=photons, segments=int(nseg.sum(dtype=np.int64)),
+                       seed=seed, seconds=seconds, **counts)
+
+
+def trace_paths(scene: Scene, hf: Heightfield, photons: int, seed: int):
+    """Polylines of the first `photons` photons of `seed` (for pictures).
+
+    Returns
+    -------
+    list of ((m, 3) float array of points, outcome code OUT_*)
+    """
+    prepared = _prepare(hf)
+    key = np.uint64(stream_key(seed))
+    one = np.empty(1, dtype=np.int64)
+    out = []
+    for p in range(photons):
+        path = np.empty((scene.max_reflections + 3, 3))
+        outcome = np.empty(1, dtype=np.int8)
+        m = trace_block(scene.params, *prepared, key, p, 1, outcome, one, one, path)
+        out.append((path[:m].copy(), int(outcome[0])))
+    return out
+
+
+class PopulationResult:
+    """Detections of a population traced on common random numbers.
+
+    Attributes
+    ----------
+    detected : (P,) int
+    detected_by_batch : (P, batches) int
+        The photons split into `batches` consecutive groups of (nearly) equal size.
+    photons : int
+        Photons per individual.
+    segments : int
+        Segments traced, all individuals together.
+    """
+
+    def __init__(self, detected_by_batch: np.ndarray, photons: int, segments: int, seconds: float):
+        self.detected_by_batch = detected_by_batch
+        self.detected = detected_by_batch.sum(axis=1)
+        self.photons = photons
+        self.segments = segments
+        self.seconds = seconds
+
+    @property
+    def efficiency(self) -> np.ndarray:
+        return self.detected / self.photons
+
+    @property
+    def stderr(self) -> np.ndarray:
+        p = self.efficiency
+        return np.sqrt(np.maximum(p * (1 - p), 0.0) / self.photons)
+
+
+def trace_population(scene: Scene, x: np.ndarray, y: np.ndarray, zs: np.ndarray,
+                     photons: int, seed: int, batches: int = 1) -> PopulationResult:
+    """Trace P heightfields on one grid with the same photons (common random numbers).
+
+    Parameters
+    ----------
+    x : (nx,) float, mm
+    y : (ny,) float, mm
+    zs : (P, ny, nx) float, mm
+    photons : int
+        Photons per individual; photon ids 0 .. photons-1 of `seed`'s stream.
+    batches : int
+        Split each individual's photons into this many groups (sign-test samples).
+    """
+    x = np.ascontiguousarray(x, dtype=np.float64)
+    y = np.ascontiguousarray(y, dtype=np.float64)
+    zs = np.ascontiguousarray(zs, dtype=np.float64)
+    if zs.ndim != 3 or zs.shape[1:] != (y.size, x.size):
+        raise ValueError(f"expected zs of shape (P, {y.size}, {x.size}), got {zs.shape}")
+    if not 1 <= batches <= photons:
+        raise ValueError(f"expected 1 <= batches <= photons, got batches={batches}")
+    planes, cmin, cmax = heightfield_planes(x, y, zs)
+    zlo = zs.reshape(zs.shape[0], -1).min(axis=1)
+    zhi = zs.reshape(zs.shape[0], -1).max(axis=1)
+    start = time.perf_counter()
+    det, segs = _trace_population(scene.params, *_grid(x, y), planes, cmin, cmax, zlo, zhi,
+                                  np.uint64(stream_key(seed)), photons, batches)
+    return PopulationResult(det, photons, int(segs.sum(dtype=np.int64)),
+                            time.perf_counter() - start)

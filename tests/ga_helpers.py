@@ -1,0 +1,50 @@
+"""Tiny GA problems for the tests (a few seconds each)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+TINY = """\
+name = "tiny-{kind}"
+[box]
+width = 100.0
+depth = 80.0
+height = {height}
+[sensor]
+face = "{face}"
+center = [{cu}, {cv}]
+size = [6.0, 6.0]
+[source]
+kind = "{kind}"
+[surface]
+nx = 16
+ny = 16
+modes = 4
+[ga]
+population = {population}
+generations = {generations}
+photons = {photons}
+batches = 4
+retrace_photons = 4000
+seed = {seed}
+"""
+
+
+def tiny_design(tmp_path: Path, *, kind: str = "parallel", face: str = "window",
+                population: int = 12, generations: int = 3, photons: int = 200,
+                seed: int = 1, name: str = "tiny.toml") -> Path:
+    """Write a tiny design (16 x 16 grid, 49 genes) and return its path."""
+    if face == "window":
+        height, cu, cv = 50.0, 50.0, 40.0
+    else:
+        height, cu, cv = 15.0, 40.0, 7.5
+    path = Path(tmp_path) / name
+    path.write_text(TINY.format(kind=kind, face=face, height=height, cu=cu, cv=cv,
+                                population=population, generations=generations,
+                                photons=photons, seed=seed), encoding="utf-8")
+    return path
+
+
+def run_files(out: Path) -> dict[str, bytes]:
+    """The deterministic outputs of a run folder, as bytes."""
+    return {name: (Path(out) / name).read_bytes() for name in ("surface.npz", "surface.json")}

@@ -1,0 +1,23 @@
+"""Dask: evaluating on a real local cluster (scheduler + workers on loopback) == local."""
+
+import pytest
+
+from pipeline.design import load_design
+from pipeline.ga.run import optimize
+
+from ga_helpers import run_files, tiny_design
+
+distributed = pytest.importorskip("distributed")
+
+
+@pytest.mark.dask
+@pytest.mark.slow
+def test_dask_cluster_gives_the_local_result(tmp_path):
+    design = load_design(tiny_design(tmp_path, generations=2))
+    optimize(design, tmp_path / "local")
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
+                                  host="127.0.0.1", dashboard_address=None,
+                                  protocol="tcp") as cluster:
+        assert cluster.scheduler_address.startswith("tcp://127.0.0.1:")
+        optimize(design, tmp_path / "dask", scheduler=cluster.scheduler_address)
+    assert run_files(tmp_path / "local") == run_files(tmp_path / "dask")

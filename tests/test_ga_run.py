@@ -1,0 +1,165 @@
+"""The optimiser stage end to end on tiny problems, with the real tracer."""
+
+import dataclasses
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from pipeline.design import load_design
+from pipeline.ga import checkpoint, history
+from pipeline.ga.run import Problem, optimize
+from pipeline.surface_io import load_surface
+
+from ga_helpers import run_files, tiny_design
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def test_run_writes_the_artifacts(tmp_path):
+    design = load_design(tiny_design(tmp_path, generations=2))
+    res = optimize(design, tmp_path / "out")
+    out = tmp_path / "out"
+    hf = load_surface(out / "surface.npz", 100.0, 80.0, 50.0)
+    np.testing.assert_array_equal(hf.z, res.surface.z)
+    rows = history.read(out / "history.csv")
+    assert [r["generation"] for r in rows] == [0, 1, 2]  # the initial best, then each generation
+    assert [r["evaluations"] for r in rows] == [12, 24, 36]
+    import json
+    meta = json.loads((out / "surface.json").read_text())
+    assert meta["design"] == "tiny-parallel" and meta["generation"] == 2
+    assert meta["photons"] == 4000 and 0 <= meta["efficiency"] <= 1
+    assert meta["stderr"] == pytest.approx(np.sqrt(meta["efficiency"] * (1 - meta["efficiency"]) / 4000))
+    assert meta["seed"] != design.ga.seed  # the re-trace uses an independent seed
+    arrays, ck = checkpoint.load_checkpoint(out / "checkpoint.npz")
+    assert ck["state"]["generation"] == 2
+
+
+def test_heights_stay_in_the_box_and_off_the_wall_sensor(tmp_path):
+    design = load_design(tiny_design(tmp_path, face="x0", generations=2))
+    res = optimize(design, tmp_path / "out")
+    z = res.surface.z
+    assert z.min() > 0 and z.max() <= 15.0
+    on_sensor = (res.surface.y >= 37) & (res.surface.y <= 43)
+    assert np.all(z[on_sensor, 0] >= 10.5)
+
+
+def test_same_seed_same_result_and_other_seed_differs(tmp_path):
+    design = load_design(tiny_design(tmp_path, generations=2))
+    optimize(design, tmp_path / "a")
+    optimize(design, tmp_path / "b")
+    assert run_files(tmp_path / "a") == run_files(tmp_path / "b")
+    optimize(design.replace(ga=dataclasses.replace(design.ga, seed=2)), tmp_path / "c")
+    assert run_files(tmp_path / "a")["surface.npz"] != run_files(tmp_path / "c")["surface.npz"]
+
+
+@pytest.mark.slow
+def test_a_short_run_improves_fitness(tmp_path):
+    # arapuca-like parallel beam: the spheres start poor and the GA finds better quickly
+    design = load_design(tiny_design(tmp_path, face="x0", population=24, generations=12,
+                                     photons=400))
+    res = optimize(design, tmp_path / "out")
+    rows = history.read(tmp_path / "out" / "history.csv")
+    # the re-traced best beats every initial sphere re-traced on the same fresh photons
+    from pipeline.trace.kernel import trace_population
+    from pipeline.trace.scene import Scene
+    problem = Problem.from_design(design)
+    init = trace_population(Scene.from_design(design), problem.x, problem.y,
+                            problem.heights(problem.initial_genes(24)), 4000, res.summary["seed"])
+    assert res.efficiency > init.efficiency.max() + 2 * res.stderr
+    assert rows[-1]["mean"] > rows[0]["mean"]
+
+
+def test_resume_after_an_exception_is_bit_identical(tmp_path):
+    design = load_design(tiny_design(tmp_path, generations=4))
+    optimize(design, tmp_path / "ref")
+
+    class Boom(Exception):
+        pass
+
+    def crash(record, seconds):
+        if record.generation == 2:
+            raise Boom
+
+    with pytest.raises(Boom):
+        optimize(design, tmp_path / "run", on_generation=crash)
+    assert not (tmp_path / "run" / "surface.npz").exists()
+    optimize(design, tmp_path / "run", resume=True)
+    assert run_files(tmp_path / "ref") == run_files(tmp_path / "run")
+    gens = [r["generation"] for r in history.read(tmp_path / "run" / "history.csv")]
+    assert gens == [0, 1, 2, 3, 4]
+
+
+@pytest.mark.slow
+def test_resume_after_sigkill_is_bit_identical(tmp_path):
+    path = tiny_design(tmp_path, generations=40, photons=400)
+    design = load_design(path)
+    optimize(design, tmp_path / "ref")
+    out = tmp_path / "run"
+    env = dict(os.environ, PYTHONPATH=str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    proc = subprocess.Popen([sys.executable, "-m", "pipeline", "optimize", str(path), "--out", str(out),
+                             "--quiet"], env=env, cwd=ROOT)
+    ck = out / "checkpoint.npz"
+    deadline = time.monotonic() + 60
+    killed_at = None
+    while time.monotonic() < deadline and proc.poll() is None:
+        if ck.exists():
+            try:
+                killed_at = checkpoint.load_checkpoint(ck)[1]["state"]["generation"]
+            except Exception:
+                killed_at = None
+            if killed_at is not None and killed_at >= 3:
+                os.kill(proc.pid, signal.SIGKILL)
+                break
+        time.sleep(0.005)
+    proc.wait()
+    assert proc.returncode == -signal.SIGKILL, "the run ended before it could be killed"
+    assert not (out / "surface.npz").exists()
+    optimize(design, out, resume=True)
+    assert run_files(tmp_path / "ref") == run_files(out)
+    gens = [r["generation"] for r in history.read(out / "history.csv")]
+    assert gens == list(range(41))
+
+
+def test_resume_refuses_another_design(tmp_path):
+    from pipeline.errors import InputError
+    design = load_design(tiny_design(tmp_path, generations=1))
+    optimize(design, tmp_path / "out")
+    other = design.replace(ga=dataclasses.replace(design.ga, population=10))
+    with pytest.raises(InputError, match="other design"):
+        optimize(other, tmp_path / "out", resume=True)
+    with pytest.raises(InputError, match="no checkpoint"):
+        optimize(design, tmp_path / "empty", resume=True)
+    assert not (tmp_path / "empty").exists()
+    # a longer budget may resume
+    longer = design.replace(ga=dataclasses.replace(design.ga, generations=2))
+    assert optimize(longer, tmp_path / "out", resume=True).generation == 2
+
+
+@pytest.mark.slow
+def test_workers_do_not_change_the_result(tmp_path):
+    design = load_design(tiny_design(tmp_path, generations=2))
+    optimize(design, tmp_path / "one")
+    optimize(design, tmp_path / "two", workers=2)
+    assert run_files(tmp_path / "one") == run_files(tmp_path / "two")
+
+
+def test_cmaes_runs_and_resumes_bit_identical(tmp_path):
+    design = load_design(tiny_design(tmp_path, generations=4))
+    design = design.replace(ga=dataclasses.replace(design.ga, optimizer="cmaes"))
+    optimize(design, tmp_path / "ref")
+
+    def crash(record, seconds):
+        if record.generation == 2:
+            raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        optimize(design, tmp_path / "run", on_generation=crash)
+    res = optimize(design, tmp_path / "run", resume=True)
+    assert res.summary["made_by"]["optimizer"] == "cmaes"
+    assert run_files(tmp_path / "ref") == run_files(tmp_path / "run")

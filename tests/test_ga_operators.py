@@ -111,3 +111,13 @@ def test_rank_uses_paired_signs_over_means():
     np.testing.assert_array_equal(sign_test.rank(samples), [1, 0, 2])
     ties = np.array([[0.5, 0.5], [0.5, 0.5], [0.7, 0.7]])
     np.testing.assert_array_equal(sign_test.rank(ties), [2, 0, 1])
+
+
+def test_per_gene_mutation_size_decays_with_frequency():
+    levels = np.array([0, 1, 1, 3])
+    np.testing.assert_allclose(mutation.per_gene_size(1.0, levels, 0.0), 1.0)
+    np.testing.assert_allclose(mutation.per_gene_size(1.0, levels, 2.0), [1, 0.25, 0.25, 1 / 16])
+    rng = np.random.default_rng(0)
+    out = mutation.uniform_mutation(np.zeros((500, 4)), 1.0, [1.0, 0.5, 0.5, 0.1], rng)
+    np.testing.assert_array_less(np.abs(out).max(axis=0), [1.0, 0.5, 0.5, 0.1])
+    assert np.abs(out[:, 3]).max() > 0.09

@@ -47,8 +47,8 @@ class GeneticAlgorithm:
         The initial population's chromosomes.
     settings : GASettings
         ``generations, survival, elites, mutation_rate``.
-    mutation_size : float
-        Largest mutation of a gene, in gene units (mm).
+    mutation_size : float or (G,) float
+        Largest mutation of each gene, in gene units (mm).
     rng : numpy.random.Generator
     """
 
@@ -60,7 +60,8 @@ class GeneticAlgorithm:
         if self.genes.ndim != 2 or self.genes.shape[0] < 2:
             raise ValueError(f"expected genes of shape (P >= 2, G), got {self.genes.shape}")
         self.settings = settings
-        self.mutation_size = float(mutation_size)
+        self.mutation_size = np.broadcast_to(np.asarray(mutation_size, dtype=np.float64),
+                                             self.genes.shape[1:]).copy()
         self.rng = rng
         self.generation = -1          # last generation told; -1 before the initial one
         self.evaluations = 0
@@ -114,17 +115,17 @@ class GeneticAlgorithm:
 
     def state(self) -> tuple[dict[str, np.ndarray], dict]:
         """(arrays, JSON-able meta) from which `restore` rebuilds this exact loop."""
-        arrays = {"genes": self.genes, "best_genes": self.best_genes}
+        arrays = {"genes": self.genes, "best_genes": self.best_genes,
+                  "mutation_size": self.mutation_size}
         meta = {"generation": self.generation, "evaluations": self.evaluations,
-                "best_fitness": self.best_fitness, "rng": self.rng.bit_generator.state,
-                "mutation_size": self.mutation_size}
+                "best_fitness": self.best_fitness, "rng": self.rng.bit_generator.state}
         return arrays, meta
 
     @classmethod
     def restore(cls, arrays: dict, meta: dict, settings) -> "GeneticAlgorithm":
         bitgen = getattr(np.random, meta["rng"]["bit_generator"])()
         bitgen.state = meta["rng"]
-        ga = cls(arrays["genes"], settings, meta["mutation_size"], np.random.Generator(bitgen))
+        ga = cls(arrays["genes"], settings, arrays["mutation_size"], np.random.Generator(bitgen))
         ga.generation = int(meta["generation"])
         ga.evaluations = int(meta["evaluations"])
         ga.best_genes = np.array(arrays["best_genes"], dtype=np.float64)

@@ -60,6 +60,12 @@ class FourierChromosome:
         self._herm_c = np.array([h[1] for h in herm], dtype=np.intp)
 
     @property
+    def levels(self) -> np.ndarray:
+        """Each gene's frequency level ``max(|ky|, kx)``, ``(G,)`` int (non-decreasing)."""
+        ky = np.where(self.rows <= self.ny // 2, self.rows, self.rows - self.ny)
+        return np.maximum(np.abs(ky), self.cols)
+
+    @property
     def size(self) -> int:
         """Number of genes."""
         return int(self.rows.size)

@@ -1,7 +1,8 @@
 """Mutation (paper, Sec. 3): each gene mutates with a fixed probability by a bounded amount.
 
 A mutating gene moves by ``u * size`` with ``u`` uniform in [-1, 1]; `size`
-(the largest mutation, set a priori) is in the genes' units, mm.
+(the largest mutation, set a priori) is in the genes' units, mm: one number,
+or one per gene (`per_gene_size`: smaller for finer modes).
 """
 
 from __future__ import annotations
@@ -9,10 +10,22 @@ from __future__ import annotations
 import numpy as np
 
 
-def uniform_mutation(genes: np.ndarray, rate: float, size: float,
+def per_gene_size(size: float, levels: np.ndarray, decay: float) -> np.ndarray:
+    """Largest mutation per gene: ``size / (1 + level)^decay`` (decay 0: the paper's one size).
+
+    ``levels`` ``(N,)`` is each gene's frequency level, ``max(|ky|, kx)``.
+    """
+    return float(size) / (1.0 + np.asarray(levels, dtype=np.float64)) ** float(decay)
+
+
+def uniform_mutation(genes: np.ndarray, rate: float, size,
                      rng: np.random.Generator) -> np.ndarray:
-    """Mutated copy of ``genes`` ``(n, N)``; the input is not modified."""
+    """Mutated copy of ``genes`` ``(n, N)``; the input is not modified.
+
+    ``size`` is a float or ``(N,)`` per-gene bounds.
+    """
     genes = np.asarray(genes, dtype=np.float64)
+    size = np.broadcast_to(np.asarray(size, dtype=np.float64), genes.shape)
     hit = rng.random(genes.shape) < rate
-    step = rng.uniform(-size, size, genes.shape)
+    step = rng.uniform(-size, size)
     return np.where(hit, genes + step, genes)

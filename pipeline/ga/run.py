@@ -110,7 +110,10 @@ def _new_optimizer(design, problem: Problem):
         from pipeline.ga.cmaes import CMAES
         return CMAES(genes, ga, ga.sigma * design.box.height, _seed(ga.seed, 3) or 1)
     rng = np.random.default_rng(np.random.SeedSequence(ga.seed, spawn_key=(0,)))
-    return GeneticAlgorithm(genes, ga, ga.mutation_size * design.box.height, rng)
+    from pipeline.ga.mutation import per_gene_size
+    size = per_gene_size(ga.mutation_size * design.box.height, problem.chromosome.levels,
+                         ga.mutation_decay)
+    return GeneticAlgorithm(genes, ga, size, rng)
 
 
 def _restore(design, arrays, meta):

@@ -1,0 +1,103 @@
+"""`pipeline trace DESIGN (--surface S | --mesh M | --flat Z)`: trace photons, print the result.
+
+The kernel traces heightfields (`--surface`, `--flat`); the Embree mesh engine
+traces any mesh (`--mesh`) and, with `--engine mesh`, a heightfield turned
+into its triangle mesh, so the two engines can be compared on one surface.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+
+DEFAULT_PHOTONS = 100_000
+DEFAULT_SEED = 1
+
+
+def add_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("design", help="the design file (TOML)")
+    top = p.add_mutually_exclusive_group(required=True)
+    top.add_argument("--surface", metavar="NPZ", help="a surface.npz heightfield (x, y, z)")
+    top.add_argument("--mesh", metavar="FILE", help="a reflector mesh in the box frame (STL, 3MF, OBJ, PLY...)")
+    top.add_argument("--flat", type=float, metavar="Z", help="a flat reflector at height Z mm")
+    p.add_argument("--photons", type=int, default=DEFAULT_PHOTONS, metavar="N",
+                   help=f"photons to generate (default {DEFAULT_PHOTONS})")
+    p.add_argument("--seed", type=int, default=DEFAULT_SEED, metavar="S",
+                   help=f"the photon stream's seed (default {DEFAULT_SEED})")
+    p.add_argument("--engine", choices=("kernel", "mesh"),
+                   help="kernel (heightfields, default) or mesh (Embree; the only one for --mesh)")
+    p.add_argument("--json", action="store_true", help="print one JSON object instead of a summary")
+
+
+def run(args) -> int:
+    from pipeline.design import load_design
+    from pipeline.errors import InputError
+    from pipeline.surface_io import Heightfield, load_surface
+
+    design = load_design(args.design)
+    box = design.box
+    if args.photons < 1:
+        raise InputError("command line", "--photons", f"must be >= 1, got {args.photons}")
+    if args.seed < 0:
+        raise InputError("command line", "--seed", f"must be >= 0, got {args.seed}")
+    engine = args.engine or ("mesh" if args.mesh else "kernel")
+    if args.mesh and engine == "kernel":
+        raise InputError("command line", "--engine", "the kernel traces heightfields only; use --engine mesh with --mesh")
+
+    from pipeline.trace.scene import Scene
+
+    scene = Scene.from_design(design)
+    if args.mesh:
+        from pipeline.trace.mesh_io import load_reflector_mesh
+
+        mesh = load_reflector_mesh(args.mesh)
+        source = args.mesh
+        hf = None
+    else:
+        if args.surface:
+            hf = load_surface(args.surface, box.width, box.depth, box.height)
+            source = args.surface
+        else:
+            if not 0.0 < args.flat <= box.height:
+                raise InputError("command line", "--flat",
+                                 f"must lie in (0, {box.height:g}] mm (box.height), got {args.flat:g}")
+            hf = Heightfield.flat(box.width, box.depth, args.flat)
+            source = f"flat z = {args.flat:g} mm"
+        mesh = None
+
+    if engine == "kernel":
+        from pipeline.trace.kernel import trace_heightfield
+
+        result = trace_heightfield(scene, hf, args.photons, args.seed)
+    else:
+        from pipeline.trace.mesh import MeshScene, trace_mesh
+        from pipeline.trace.surface_mesh import heightfield_triangles
+
+        mesh_scene = (MeshScene.from_trimesh(mesh) if mesh is not None
+                      else MeshScene(*heightfield_triangles(hf)))
+        try:
+            result = trace_mesh(scene, mesh_scene, args.photons, args.seed)
+        finally:
+            mesh_scene.close()
+
+    out = result.to_dict()
+    out = {"design": design.name, "reflector": source, **out}
+    if args.json:
+        print(json.dumps(out))
+    else:
+        print(summary(out, design))
+    return 0
+
+
+def summary(r: dict, design) -> str:
+    """A human-readable summary of a trace result dict."""
+    n = r["photons"]
+    pct = lambda k: f"{100.0 * r[k] / n:.2f} %"
+    lines = [
+        f"{design.name}: {design.source.kind} source, sensor on {design.sensor.face}, reflector {r['reflector']}",
+        f"  efficiency  {r['efficiency']:.5f} +- {r['stderr']:.5f}  ({r['detected']} of {n} photons, engine {r['engine']}, seed {r['seed']})",
+        f"  lost        absorbed {pct('absorbed')}, reflection limit {pct('lost_limit')}, escaped {pct('escaped')}",
+        f"  traced      {r['segments']} segments in {r['seconds']:.2f} s "
+        f"({r['segments'] / max(r['seconds'], 1e-9) / 1e6:.1f} M segments/s)",
+    ]
+    return "\n".join(lines)

@@ -1,0 +1,77 @@
+"""Small shared fixtures: scenes, surfaces and design files for the tests."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from pipeline.surface_io import Heightfield
+from pipeline.trace.scene import Scene
+
+#: The paraboloid antenna of the foundation issue: a 100 x 100 mm window, a
+#: 6 x 6 mm sensor at its centre, z = f - r^2 / (4 f) with f = 40 mm (the
+#: smallest round f whose paraboloid stays above the window at the corners,
+#: r = 70.7 mm needs f > 35.4 mm), box 40 mm tall.
+ANTENNA_F = 40.0
+
+
+def antenna_scene(source: str = "parallel") -> Scene:
+    return Scene(100.0, 100.0, 40.0, "window", (47.0, 53.0, 47.0, 53.0), source)
+
+
+def paraboloid(n: int = 128, f: float = ANTENNA_F, width: float = 100.0) -> Heightfield:
+    c = width / 2
+    return Heightfield.from_function(width, width, n, n,
+                                     lambda X, Y: f - ((X - c) ** 2 + (Y - c) ** 2) / (4 * f))
+
+
+def arapuca_scene(source: str = "isotropic", face: str = "x0") -> Scene:
+    """protoDUNE-like cell: 100 x 80 mm window, 15 mm walls, 6 x 6 mm SiPM."""
+    if face == "window":
+        rect = (47.0, 53.0, 37.0, 43.0)
+    else:
+        rect = (37.0, 43.0, 4.5, 10.5)   # x0: (y, z) centred at (40, 7.5)
+    return Scene(100.0, 80.0, 15.0, face, rect, source)
+
+
+def random_smooth(seed: int, n: int = 64, width: float = 100.0, depth: float = 80.0,
+                  mean: float = 10.0, amplitude: float = 3.0, modes: int = 4) -> Heightfield:
+    """A GA-like individual: a few random low Fourier modes around `mean` mm."""
+    rng = np.random.default_rng(seed)
+    x = np.linspace(0, width, n)
+    y = np.linspace(0, depth, n)
+    X, Y = np.meshgrid(x, y)
+    z = np.zeros_like(X)
+    for kx in range(modes):
+        for ky in range(modes):
+            a, phx, phy = rng.normal(), rng.uniform(0, 2 * np.pi), rng.uniform(0, 2 * np.pi)
+            z += a * np.cos(np.pi * kx * X / width + phx) * np.cos(np.pi * ky * Y / depth + phy)
+    z = mean + amplitude * z / np.abs(z).max()
+    return Heightfield(x, y, z)
+
+
+MINIMAL_DESIGN = """\
+name = "test-cell"
+
+[box]
+width = 100.0
+depth = 80.0
+height = 15.0
+
+[sensor]
+face = "x0"
+center = [40.0, 7.5]
+size = [6.0, 6.0]
+
+[source]
+kind = "isotropic"
+
+[optics]
+max_reflections = 50
+reflectivity = { reflector = 1.0, walls = 1.0, window = 1.0 }
+"""
+
+
+def write_design(tmp_path, text: str = MINIMAL_DESIGN, name: str = "design.toml"):
+    path = tmp_path / name
+    path.write_text(text)
+    return path

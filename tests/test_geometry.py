@@ -1,0 +1,275 @@
+"""Geometry stage: volumes and genus of known parts, smoothing, the optical face, exports."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from pipeline.design import design_from_dict
+from pipeline.errors import CheckFailed, DesignError
+from pipeline.geometry.features import hole_polygon_area
+from pipeline.geometry.smoothing import sensor_floors, smooth_heightfield
+from pipeline.geometry.stage import build_part, shape
+from pipeline.surface_io import Heightfield
+
+W, D, H = 30.0, 24.0, 10.0
+N = 24
+
+
+def small_design(**geometry) -> object:
+    """A 30 x 24 x 10 mm cell with a wall sensor; geometry settings as given."""
+    return design_from_dict({
+        "name": "geometry-test",
+        "box": {"width": W, "depth": D, "height": H},
+        "sensor": {"face": "x0", "center": [12.0, 4.0], "size": [3.0, 3.0]},
+        "source": {"kind": "parallel"},
+        "geometry": {"efficiency_photons": 0, **geometry},
+    })
+
+
+def paraboloid(n: int = N, top: float = 9.5, k: float = 0.01) -> Heightfield:
+    return Heightfield.from_function(W, D, n, n, lambda X, Y: top - k * ((X - W / 2) ** 2 + (Y - D / 2) ** 2))
+
+
+def paraboloid_integral(top: float = 9.5, k: float = 0.01) -> float:
+    """Exact integral of the paraboloid over the window, mm^3."""
+    return top * W * D - k * (D * W**3 / 12 + W * D**3 / 12)
+
+
+def flange_plate_area(g) -> float:
+    f = g.flange_width
+    return (W + 2 * f) * (D + 2 * f) - W * D - 4 * hole_polygon_area(g.hole_diameter, g.hole_segments)
+
+
+def test_flat_shell_volume_and_genus():
+    c = 6.0
+    design = small_design()
+    g = design.geometry
+    part = build_part(design, Heightfield.flat(W, D, c, N, N))
+    lw, t, top = g.lip_width, g.thickness, H + g.flange_thickness
+    inner = (W - 2 * lw) * (D - 2 * lw)
+    expected = (W * D - inner) * (top - c) + inner * t + flange_plate_area(g) * g.flange_thickness
+    assert part.manifold.volume() == pytest.approx(expected, rel=1e-9)
+    assert part.mesh.volume == pytest.approx(expected, rel=1e-9)
+    assert part.manifold.genus() == 4 and part.info["genus"] == 4
+    assert part.info["bodies"] == 1
+    assert part.info["thickness"]["min_measured_mm"] == pytest.approx(t, abs=1e-6)
+    assert part.info["min_wall_mm"] == pytest.approx(min(t, lw, g.flange_thickness), rel=1e-3)
+
+
+def test_genus_follows_the_holes():
+    design = small_design(hole_positions=[-4.0, 12.0, 34.0, 12.0])
+    assert build_part(design, Heightfield.flat(W, D, 6.0, 8, 8)).manifold.genus() == 2
+    design = small_design(holes=False)
+    assert build_part(design, Heightfield.flat(W, D, 6.0, 8, 8)).manifold.genus() == 0
+
+
+def test_paraboloid_flat_back_volume():
+    design = small_design(back="flat")
+    g = design.geometry
+    part = build_part(design, paraboloid())
+    z_top = max(9.5 + g.thickness, H + g.flange_thickness)
+    expected = z_top * W * D - paraboloid_integral() + flange_plate_area(g) * (z_top - H)
+    assert part.layout.z_top == pytest.approx(z_top)
+    # the meshed face is piecewise linear: under this concave face it lies lower
+    # (more material) by at most the chord error over the window
+    chord = part.info["optical_face_departure"]["chord_error_estimate_mm"]
+    assert expected <= part.mesh.volume <= expected + chord * W * D
+    assert part.manifold.volume() == pytest.approx(part.mesh.volume, rel=1e-9)
+    assert part.info["genus"] == 4
+    # flat back: the top is one plane, so the print copy rests on it
+    assert part.mesh.bounds[1][2] == pytest.approx(z_top)
+
+
+def test_paraboloid_shell_volume():
+    """Shell volume = integral of (top - h) on the lip ring + t * sqrt(1 + |grad h|^2) inside."""
+    from scipy.integrate import trapezoid
+
+    design = small_design()
+    g = design.geometry
+    part = build_part(design, paraboloid())
+    k, lw, t = 0.01, g.lip_width, g.thickness
+    x = np.linspace(0, W, 601)
+    y = np.linspace(0, D, 481)
+    X, Y = np.meshgrid(x, y)
+    h = 9.5 - k * ((X - W / 2) ** 2 + (Y - D / 2) ** 2)
+    slope = np.sqrt(1 + (2 * k * (X - W / 2)) ** 2 + (2 * k * (Y - D / 2)) ** 2)
+    ring = (X < lw) | (X > W - lw) | (Y < lw) | (Y > D - lw)
+    col = np.where(ring, H + g.flange_thickness - h, t * slope)
+    expected = trapezoid(trapezoid(col, x, axis=1), y) + flange_plate_area(g) * g.flange_thickness
+    assert part.mesh.volume == pytest.approx(expected, rel=5e-3)
+    assert part.info["genus"] == 4
+    assert part.info["thickness"]["min_measured_mm"] >= 0.99 * t
+
+
+def test_smoothing_departure_within_tolerance():
+    rng = np.random.default_rng(3)
+    base = paraboloid(32)
+    noisy = Heightfield(base.x, base.y, base.z + 0.03 * rng.standard_normal(base.z.shape))
+    res = smooth_heightfield(noisy, 0.1, H)
+    z = res.surface.grid(noisy.x, noisy.y)
+    assert res.departure_max <= 0.1 + 1e-12
+    assert np.abs(z - noisy.z).max() == pytest.approx(res.departure_max)
+    assert res.departure_rms <= res.departure_max
+    assert res.surface.smoothing_factor > 0
+    # noise of 0.03 mm rms under a 0.1 mm tolerance: the fit recovers the paraboloid
+    assert np.abs(np.diff(z, 2, axis=1)).mean() < 0.5 * np.abs(np.diff(noisy.z, 2, axis=1)).mean()
+    assert np.abs(z - base.z).max() < 0.05
+    assert z.max() <= H
+
+
+def test_smoothing_keeps_a_wall_sensor_uncovered():
+    design = small_design()
+    # the sensor on x0 spans y in [10.5, 13.5], z up to 5.5: the surface clears it at 5.6
+    hf = Heightfield.from_function(W, D, N, N, lambda X, Y: 5.6 + 0.0 * X + 0.3 * np.cos(X))
+    floors = sensor_floors(design, hf)
+    assert floors and floors[0][4] == pytest.approx(5.5)
+    res = smooth_heightfield(hf, 0.5, H, floors)
+    yy = np.linspace(10.5, 13.5, 31)
+    assert res.surface(np.zeros_like(yy), yy).min() >= 5.5
+
+
+def test_bad_hole_positions_refused():
+    with pytest.raises(DesignError, match="geometry.hole_positions"):
+        small_design(hole_positions=[5.0, 5.0])          # inside the opening
+    with pytest.raises(DesignError, match="geometry.hole_positions"):
+        small_design(hole_positions=[-4.0])               # odd count
+    with pytest.raises(DesignError, match="geometry.nonsense"):
+        small_design(nonsense=1)
+
+
+@pytest.fixture(scope="module")
+def exported(tmp_path_factory):
+    """One full export of a 24 x 24 paraboloid (shared by the export tests)."""
+    out = tmp_path_factory.mktemp("shape")
+    design = small_design()
+    hf = paraboloid()
+    info = shape(design, hf, out, source="paraboloid")
+    return design, hf, out, info
+
+
+def test_geometry_json(exported):
+    design, hf, out, info = exported
+    on_disk = json.loads((out / "geometry.json").read_text())
+    assert on_disk == json.loads(json.dumps(info))
+    for key in ("volume_mm3", "bounding_box_mm", "thickness", "features", "smoothing", "print_copy",
+                "triangles", "versions", "step", "files", "optical_face_departure", "efficiency"):
+        assert key in on_disk
+    assert [h["diameter_mm"] for h in on_disk["features"]["holes"]] == [3.4] * 4
+    assert on_disk["smoothing"]["departure_max_mm"] <= design.geometry.smoothing_tolerance
+    assert on_disk["efficiency"] == {"skipped": "geometry.efficiency_photons = 0"}
+    assert sorted(p.name for p in out.iterdir()) == [
+        "geometry.json", "reflector-print.stl", "reflector.3mf", "reflector.step", "reflector.stl"]
+
+
+def test_part_stays_out_of_the_cavity(exported):
+    """Inside the opening nothing lies below the optical face; outside, nothing below the wall tops."""
+    import trimesh
+
+    design, hf, out, info = exported
+    mesh = trimesh.load(out / "reflector.stl")
+    v = mesh.vertices
+    inside = (v[:, 0] > 1e-4) & (v[:, 0] < W - 1e-4) & (v[:, 1] > 1e-4) & (v[:, 1] < D - 1e-4)
+    f32 = 1e-5  # STL stores float32
+    assert v[~inside, 2].min() >= min(hf.z.min(), H) - f32
+    res = smooth_heightfield(hf, design.geometry.smoothing_tolerance, H, sensor_floors(design, hf))
+    outside = (v[:, 0] < -1e-4) | (v[:, 0] > W + 1e-4) | (v[:, 1] < -1e-4) | (v[:, 1] > D + 1e-4)
+    assert v[outside, 2].min() >= H - f32
+    assert np.all(v[inside, 2] >= res.surface(v[inside, 0], v[inside, 1]) - design.geometry.mesh_tolerance - f32)
+
+
+def test_stl_optical_face_within_tolerance_by_rays(exported):
+    import trimesh
+
+    design, hf, out, info = exported
+    mesh = trimesh.load(out / "reflector.stl")
+    assert mesh.is_watertight and mesh.volume == pytest.approx(info["volume_mm3"], rel=1e-6)
+    g = design.geometry
+    surface = smooth_heightfield(hf, g.smoothing_tolerance, H, sensor_floors(design, hf)).surface
+    rng = np.random.default_rng(11)
+    xy = rng.uniform([0, 0], [W, D], size=(3000, 2))
+    origins = np.column_stack([xy, np.full(len(xy), -1.0)])
+    dirs = np.tile([0.0, 0.0, 1.0], (len(xy), 1))
+    locs, idx, _ = mesh.ray.intersects_location(origins, dirs, multiple_hits=False)
+    assert len(idx) == len(xy)
+    dev = np.abs(locs[:, 2] - surface(xy[idx, 0], xy[idx, 1]))
+    assert dev.max() <= g.mesh_tolerance
+
+
+def test_step_reimports_as_one_valid_solid(exported):
+    from OCP.BRepCheck import BRepCheck_Analyzer
+    from OCP.BRepGProp import BRepGProp
+    from OCP.GProp import GProp_GProps
+    from OCP.STEPControl import STEPControl_Reader
+    from OCP.TopAbs import TopAbs_SOLID
+    from OCP.TopExp import TopExp_Explorer
+
+    design, hf, out, info = exported
+    reader = STEPControl_Reader()
+    reader.ReadFile(str(out / "reflector.step"))
+    reader.TransferRoots()
+    shape_ = reader.OneShape()
+    exp, solids = TopExp_Explorer(shape_, TopAbs_SOLID), []
+    while exp.More():
+        solids.append(exp.Current())
+        exp.Next()
+    assert len(solids) == 1
+    assert BRepCheck_Analyzer(solids[0]).IsValid()
+    props = GProp_GProps()
+    BRepGProp.VolumeProperties_s(solids[0], props, 1e-6, False, False)
+    assert props.Mass() == pytest.approx(info["volume_mm3"], rel=0.01)
+    assert abs(info["step"]["volume_vs_stl_rel"]) < 1e-3
+
+
+def test_3mf_holds_the_same_mesh_in_mm(exported):
+    import trimesh
+
+    from pipeline.geometry.export_mesh import read_3mf
+
+    design, hf, out, info = exported
+    v, f, unit = read_3mf((out / "reflector.3mf").read_bytes())
+    assert unit == "millimeter"
+    m = trimesh.Trimesh(v, f, process=False)
+    assert m.is_watertight and m.volume == pytest.approx(info["volume_mm3"], rel=1e-9)
+
+
+def test_print_copy_transform(exported):
+    import trimesh
+
+    design, hf, out, info = exported
+    box_frame = trimesh.load(out / "reflector.stl")
+    printed = trimesh.load(out / "reflector-print.stl")
+    T = np.array(info["print_copy"]["transform"])
+    moved = box_frame.vertices @ T[:3, :3].T + T[:3, 3]
+    assert np.allclose(np.sort(moved, axis=0), np.sort(printed.vertices, axis=0), atol=1e-4)
+    assert printed.bounds[0] == pytest.approx([0, 0, 0], abs=1e-6)
+    assert printed.volume == pytest.approx(box_frame.volume, rel=1e-6)
+
+
+def test_failed_export_writes_nothing(tmp_path, monkeypatch):
+    import pipeline.geometry.export_step as es
+
+    (tmp_path / "reflector.stl").write_bytes(b"old")
+
+    def boom(*args, **kwargs):
+        raise CheckFailed("geometry: STEP: simulated failure")
+
+    monkeypatch.setattr(es, "build_step_solid", boom)
+    with pytest.raises(CheckFailed):
+        shape(small_design(), Heightfield.flat(W, D, 6.0, 8, 8), tmp_path)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["reflector.stl"]
+    assert (tmp_path / "reflector.stl").read_bytes() == b"old"
+
+
+def test_thin_wall_is_refused():
+    # holes 0.9 mm from the opening and the flange edge: allowed (min_wall 0.5)...
+    design = small_design(min_wall=0.5, hole_positions=[-2.6, 12.0], flange_width=5.2)
+    part = build_part(design, Heightfield.flat(W, D, 6.0, 8, 8))
+    assert part.info["min_wall_mm"] == pytest.approx(0.9, abs=0.05)
+    # ...and a check that demands more refuses the same geometry
+    from pipeline.geometry.solid_checks import check_min_wall
+
+    with pytest.raises(CheckFailed, match="below min_wall"):
+        check_min_wall(part.mesh, 1.0, "part")

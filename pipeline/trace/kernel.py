@@ -61,8 +61,10 @@ def heightfield_planes(x: np.ndarray, y: np.ndarray, z: np.ndarray):
 
     Returns
     -------
-    planes : (..., ny-1, nx-1, 2, 3) float64
-        (a, b, c) of ``z = a x + b y + c`` for triangles 0 and 1 of each cell.
+    planes : (..., ny-1, nx-1, 2, 4) float64
+        (a, b, c, 1 / sqrt(a^2 + b^2 + 1)) of ``z = a x + b y + c`` for
+        triangles 0 and 1 of each cell; the last entry normalises the
+        downward normal (a, b, -1).
     cell_min, cell_max : (..., ny-1, nx-1) float64
     """
     x = np.asarray(x, dtype=np.float64)
@@ -76,20 +78,44 @@ def heightfield_planes(x: np.ndarray, y: np.ndarray, z: np.ndarray):
     hy = np.diff(y)[:, None]
     xi = x[:-1][None, :]
     yj = y[:-1][:, None]
-    planes = np.empty(z00.shape + (2, 3))
-    a0 = (z10 - z00) / hx
-    b0 = (z11 - z10) / hy
-    a1 = (z11 - z01) / hx
-    b1 = (z01 - z00) / hy
-    planes[..., 0, 0] = a0
-    planes[..., 0, 1] = b0
-    planes[..., 0, 2] = z00 - a0 * xi - b0 * yj
-    planes[..., 1, 0] = a1
-    planes[..., 1, 1] = b1
-    planes[..., 1, 2] = z00 - a1 * xi - b1 * yj
+    planes = np.empty(z00.shape + (2, 4))
+    for k, (a, b) in enumerate((((z10 - z00) / hx, (z11 - z10) / hy),
+                                ((z11 - z01) / hx, (z01 - z00) / hy))):
+        planes[..., k, 0] = a
+        planes[..., k, 1] = b
+        planes[..., k, 2] = z00 - a * xi - b * yj
+        planes[..., k, 3] = 1.0 / np.sqrt(a * a + b * b + 1.0)
     corners = np.stack([z00, z10, z01, z11])
     return (np.ascontiguousarray(planes), np.ascontiguousarray(corners.min(axis=0)),
             np.ascontiguousarray(corners.max(axis=0)))
+
+
+#: Cells per side of the coarse blocks the search skips over.
+BLOCK_CELLS = 8
+
+
+def block_bounds(cell_min: np.ndarray, cell_max: np.ndarray):
+    """Min and max height of each BLOCK_CELLS x BLOCK_CELLS block of cells.
+
+    Parameters
+    ----------
+    cell_min, cell_max : (..., ny-1, nx-1)
+
+    Returns
+    -------
+    block_min, block_max : (..., nby, nbx) with nbx = ceil((nx-1) / BLOCK_CELLS)
+    """
+    starts_y = np.arange(0, cell_min.shape[-2], BLOCK_CELLS)
+    starts_x = np.arange(0, cell_min.shape[-1], BLOCK_CELLS)
+    bmin = np.minimum.reduceat(np.minimum.reduceat(cell_min, starts_y, axis=-2), starts_x, axis=-1)
+    bmax = np.maximum.reduceat(np.maximum.reduceat(cell_max, starts_y, axis=-2), starts_x, axis=-1)
+    return np.ascontiguousarray(bmin), np.ascontiguousarray(bmax)
+
+
+def block_widths(nodes: np.ndarray) -> np.ndarray:
+    """Width (mm) of each coarse block along one axis."""
+    edges = np.append(np.arange(0, nodes.size - 1, BLOCK_CELLS), nodes.size - 1)
+    return np.ascontiguousarray(np.diff(nodes[edges]))
 
 
 def cell_lookup(nodes: np.ndarray) -> np.ndarray:
@@ -151,15 +177,19 @@ def _face_uv(s, x, y, z):
     return x, z
 
 
-@njit(cache=True)
-def trace_block(params, xs, ys, lx, ly, wx, wy, planes, cmin, cmax, zlo, zhi, key,
-                first, count, outcome, reflections, segments, path):
+@njit(cache=True, error_model="numpy")
+def trace_block(params, xs, ys, lx, ly, wx, wy, bwx, bwy, planes, cmin, cmax, bmin, bmax,
+                zlo, zhi, key, first, count, outcome, reflections, segments, path):
     """Trace photons first .. first+count-1 through one heightfield trap.
 
     The whole bounce loop, heightfield search included, is written out in
     this one function on purpose: numba reference-counts (atomically) every
     array passed to a call, inlined or not, and per segment that cost more
     than the tracing.  Scalar-only helpers are fine.
+
+    The heightfield search walks the ray's xy-projection over BLOCK_CELLS-wide
+    blocks first and descends into a block's cells only when the ray's
+    z-range there overlaps the block's heights.
 
     Parameters
     ----------
@@ -171,8 +201,12 @@ def trace_block(params, xs, ys, lx, ly, wx, wy, planes, cmin, cmax, zlo, zhi, ke
         `cell_lookup(xs)`, `cell_lookup(ys)`.
     wx, wy : (nx-1,), (ny-1,) float
         Cell widths.
+    bwx, bwy : (nbx,), (nby,) float
+        Block widths, `block_widths(xs)`, `block_widths(ys)`.
     planes, cmin, cmax :
         From `heightfield_planes`.
+    bmin, bmax : (nby, nbx) float
+        From `block_bounds`.
     zlo, zhi : float
         The heightfield's min and max height.
     outcome, reflections, segments : (count,) int arrays
@@ -196,6 +230,8 @@ def trace_block(params, xs, ys, lx, ly, wx, wy, planes, cmin, cmax, zlo, zhi, ke
     sensor_eff = params[P_SENSOR_EFF]
     nx1 = xs.size - 1
     ny1 = ys.size - 1
+    nbx = bwx.size
+    nby = bwy.size
     x_first, y_first = xs[0], ys[0]
     x_scale = lx.size / (xs[nx1] - xs[0])
     y_scale = ly.size / (ys[ny1] - ys[0])
@@ -216,6 +252,11 @@ def trace_block(params, xs, ys, lx, ly, wx, wy, planes, cmin, cmax, zlo, zhi, ke
         while True:
             nseg += 1
             t_plane, s = _nearest_plane(width, depth, ox, oy, oz, dx, dy, dz)
+            # Reciprocal direction (inf on a zero component: error_model numpy).
+            adx = abs(1.0 / dx)
+            ady = abs(1.0 / dy)
+            step_i = 1 if dx > 0.0 else -1
+            step_j = 1 if dy > 0.0 else -1
 
             # ---- heightfield: nearest triangle hit before t_plane ----------
             tri = -1
@@ -232,7 +273,7 @@ def trace_block(params, xs, ys, lx, ly, wx, wy, planes, cmin, cmax, zlo, zhi, ke
             elif oz < zlo - T_SLACK or oz > zhi + T_SLACK:
                 slab = False
             if slab and t0 <= t1:
-                # Locate the entry cell with the bucket tables.
+                # The entry block, from the entry cell (bucket-table lookup).
                 px = ox + t0 * dx
                 py = oy + t0 * dy
                 b = int((px - x_first) * x_scale)
@@ -243,54 +284,120 @@ def trace_block(params, xs, ys, lx, ly, wx, wy, planes, cmin, cmax, zlo, zhi, ke
                 j = 0 if b < 0 else (ny1 - 1 if b >= ly.size else ly[b])
                 while j < ny1 - 1 and ys[j + 1] <= py:
                     j += 1
-                # 2-D DDA over the rectilinear grid: tx, ty are where the ray
-                # leaves the current column / row.
-                step_i = 1 if dx > 0.0 else -1
-                step_j = 1 if dy > 0.0 else -1
-                adx = abs(1.0 / dx) if dx != 0.0 else INF
-                ady = abs(1.0 / dy) if dy != 0.0 else INF
-                tx = (xs[i + 1 if dx > 0.0 else i] - ox) / dx if dx != 0.0 else INF
-                ty = (ys[j + 1 if dy > 0.0 else j] - oy) / dy if dy != 0.0 else INF
+                bi = i // BLOCK_CELLS
+                bj = j // BLOCK_CELLS
+                # Coarse 2-D DDA: tbx, tby are where the ray leaves the block
+                # column / row.
+                if dx > 0.0:
+                    tbx = (xs[min((bi + 1) * BLOCK_CELLS, nx1)] - ox) / dx
+                elif dx < 0.0:
+                    tbx = (xs[bi * BLOCK_CELLS] - ox) / dx
+                else:
+                    tbx = INF
+                if dy > 0.0:
+                    tby = (ys[min((bj + 1) * BLOCK_CELLS, ny1)] - oy) / dy
+                elif dy < 0.0:
+                    tby = (ys[bj * BLOCK_CELLS] - oy) / dy
+                else:
+                    tby = INF
                 tc = t0
+                entry_block = True
                 while True:
-                    tn = min(tx, ty, t1)
+                    tn = min(tbx, tby, t1)
                     za = oz + dz * tc
                     zb = oz + dz * tn
-                    if max(za, zb) + T_SLACK >= cmin[j, i] and min(za, zb) - T_SLACK <= cmax[j, i]:
-                        base = 2 * (j * nx1 + i)
-                        for k in range(2):
-                            if base + k == skip:
-                                continue  # a plane meets a ray leaving it only at its start
-                            a_ = planes[j, i, k, 0]
-                            b_ = planes[j, i, k, 1]
-                            denom = dz - a_ * dx - b_ * dy
-                            if denom == 0.0:
-                                continue
-                            t = (a_ * ox + b_ * oy + planes[j, i, k, 2] - oz) / denom
-                            if t < T_MIN or t < tc - T_SLACK or t > tn + T_SLACK or t >= t_hit:
-                                continue
-                            # Side of the diagonal (x[i], y[j]) -> (x[i+1], y[j+1]):
-                            # >= 0 is triangle 0 (v <= u), <= 0 triangle 1.
-                            side = (ox + t * dx - xs[i]) * wy[j] - (oy + t * dy - ys[j]) * wx[i]
-                            tol = 1e-9 * wx[i] * wy[j]
-                            if (side >= -tol) if k == 0 else (side <= tol):
-                                t_hit = t
-                                tri = base + k
+                    if (max(za, zb) + T_SLACK >= bmin[bj, bi]
+                            and min(za, zb) - T_SLACK <= bmax[bj, bi]):
+                        i_lo = bi * BLOCK_CELLS
+                        i_hi = min(i_lo + BLOCK_CELLS, nx1) - 1
+                        j_lo = bj * BLOCK_CELLS
+                        j_hi = min(j_lo + BLOCK_CELLS, ny1) - 1
+                        if not entry_block:
+                            # Entry cell of this block: the point at tc, clamped
+                            # into the block (it lies on the block's edge).
+                            px = ox + tc * dx
+                            py = oy + tc * dy
+                            b = int((px - x_first) * x_scale)
+                            i = 0 if b < 0 else (nx1 - 1 if b >= lx.size else lx[b])
+                            while i < nx1 - 1 and xs[i + 1] <= px:
+                                i += 1
+                            b = int((py - y_first) * y_scale)
+                            j = 0 if b < 0 else (ny1 - 1 if b >= ly.size else ly[b])
+                            while j < ny1 - 1 and ys[j + 1] <= py:
+                                j += 1
+                            i = min(max(i, i_lo), i_hi)
+                            j = min(max(j, j_lo), j_hi)
+                        # Fine DDA over the block's cells during [tc, tn].
+                        if dx > 0.0:
+                            tx = (xs[i + 1] - ox) / dx
+                        elif dx < 0.0:
+                            tx = (xs[i] - ox) / dx
+                        else:
+                            tx = INF
+                        if dy > 0.0:
+                            ty = (ys[j + 1] - oy) / dy
+                        elif dy < 0.0:
+                            ty = (ys[j] - oy) / dy
+                        else:
+                            ty = INF
+                        fc = tc
+                        while True:
+                            fn = min(tx, ty, tn)
+                            za = oz + dz * fc
+                            zb = oz + dz * fn
+                            if (max(za, zb) + T_SLACK >= cmin[j, i]
+                                    and min(za, zb) - T_SLACK <= cmax[j, i]):
+                                base = 2 * (j * nx1 + i)
+                                for k in range(2):
+                                    if base + k == skip:
+                                        continue  # a plane meets a ray leaving it only at its start
+                                    a_ = planes[j, i, k, 0]
+                                    b_ = planes[j, i, k, 1]
+                                    denom = dz - a_ * dx - b_ * dy
+                                    if denom == 0.0:
+                                        continue
+                                    t = (a_ * ox + b_ * oy + planes[j, i, k, 2] - oz) / denom
+                                    if t < T_MIN or t < fc - T_SLACK or t > fn + T_SLACK or t >= t_hit:
+                                        continue
+                                    # Side of the diagonal (x[i], y[j]) -> (x[i+1], y[j+1]):
+                                    # >= 0 is triangle 0 (v <= u), <= 0 triangle 1.
+                                    side = ((ox + t * dx - xs[i]) * wy[j]
+                                            - (oy + t * dy - ys[j]) * wx[i])
+                                    tol = 1e-9 * wx[i] * wy[j]
+                                    if (side >= -tol) if k == 0 else (side <= tol):
+                                        t_hit = t
+                                        tri = base + k
+                                if tri >= 0:
+                                    break
+                            if fn >= tn:
+                                break
+                            if tx <= ty:
+                                i += step_i
+                                if i < i_lo or i > i_hi:
+                                    break
+                                tx += wx[i] * adx
+                            else:
+                                j += step_j
+                                if j < j_lo or j > j_hi:
+                                    break
+                                ty += wy[j] * ady
+                            fc = fn
                         if tri >= 0:
                             break
                     if tn >= t1:
                         break
-                    if tx <= ty:
-                        i += step_i
-                        if i < 0 or i >= nx1:
+                    if tbx <= tby:
+                        bi += step_i
+                        if bi < 0 or bi >= nbx:
                             break
-                        tx += wx[i] * adx
+                        tbx += bwx[bi] * adx
                     else:
-                        j += step_j
-                        if j < 0 or j >= ny1:
+                        bj += step_j
+                        if bj < 0 or bj >= nby:
                             break
-                        ty += wy[j] * ady
+                        tby += bwy[bj] * ady
                     tc = tn
+                    entry_block = False
             # ---- end of the heightfield search -----------------------------
 
             if tri >= 0:
@@ -350,18 +457,14 @@ def trace_block(params, xs, ys, lx, ly, wx, wy, planes, cmin, cmax, zlo, zhi, ke
                 k = tri - 2 * cell
                 j = cell // nx1
                 i = cell - j * nx1
-                a_ = planes[j, i, k, 0]
-                b_ = planes[j, i, k, 1]
-                inv = 1.0 / np.sqrt(a_ * a_ + b_ * b_ + 1.0)
-                nx_, ny_, nz_ = a_ * inv, b_ * inv, -inv  # unit normal, facing down
+                inv = planes[j, i, k, 3]
+                # unit normal (a, b, -1) / |.|, facing down into the box; the
+                # reflection keeps |d| = 1 to rounding, so no renormalisation.
+                nx_, ny_, nz_ = planes[j, i, k, 0] * inv, planes[j, i, k, 1] * inv, -inv
                 dn = 2.0 * (dx * nx_ + dy * ny_ + dz * nz_)
                 dx -= dn * nx_
                 dy -= dn * ny_
                 dz -= dn * nz_
-                norm = 1.0 / np.sqrt(dx * dx + dy * dy + dz * dz)
-                dx *= norm
-                dy *= norm
-                dz *= norm
                 skip = tri
             else:
                 if s == WINDOW:
@@ -383,7 +486,8 @@ BLOCK = 64
 
 
 @njit(cache=True, parallel=True)
-def _trace_many(params, xs, ys, lx, ly, wx, wy, planes, cmin, cmax, zlo, zhi, key, first, n):
+def _trace_many(params, xs, ys, lx, ly, wx, wy, bwx, bwy, planes, cmin, cmax, bmin, bmax,
+                zlo, zhi, key, first, n):
     outcome = np.empty(n, dtype=np.int8)
     nref = np.empty(n, dtype=np.int16)
     nseg = np.empty(n, dtype=np.int32)
@@ -392,14 +496,14 @@ def _trace_many(params, xs, ys, lx, ly, wx, wy, planes, cmin, cmax, zlo, zhi, ke
     for blk in prange(n_blocks):
         lo = blk * BLOCK
         hi = min(n, lo + BLOCK)
-        trace_block(params, xs, ys, lx, ly, wx, wy, planes, cmin, cmax, zlo, zhi, key,
-                    first + lo, hi - lo, outcome[lo:hi], nref[lo:hi], nseg[lo:hi], no_path)
+        trace_block(params, xs, ys, lx, ly, wx, wy, bwx, bwy, planes, cmin, cmax, bmin, bmax,
+                    zlo, zhi, key, first + lo, hi - lo, outcome[lo:hi], nref[lo:hi], nseg[lo:hi], no_path)
     return outcome, nref, nseg
 
 
 @njit(cache=True, parallel=True)
-def _trace_population(params, xs, ys, lx, ly, wx, wy, planes, cmin, cmax, zlo, zhi, key,
-                      n, batches):
+def _trace_population(params, xs, ys, lx, ly, wx, wy, bwx, bwy, planes, cmin, cmax, bmin, bmax,
+                      zlo, zhi, key, n, batches):
     n_ind = planes.shape[0]
     n_blocks = (n + BLOCK - 1) // BLOCK
     outcome = np.empty((n_ind, n), dtype=np.int8)
@@ -410,8 +514,8 @@ def _trace_population(params, xs, ys, lx, ly, wx, wy, planes, cmin, cmax, zlo, z
         ind = job // n_blocks
         lo = (job - ind * n_blocks) * BLOCK
         hi = min(n, lo + BLOCK)
-        trace_block(params, xs, ys, lx, ly, wx, wy, planes[ind], cmin[ind], cmax[ind],
-                    zlo[ind], zhi[ind], key, lo, hi - lo, outcome[ind, lo:hi],
+        trace_block(params, xs, ys, lx, ly, wx, wy, bwx, bwy, planes[ind], cmin[ind], cmax[ind],
+                    bmin[ind], bmax[ind], zlo[ind], zhi[ind], key, lo, hi - lo, outcome[ind, lo:hi],
                     nref[ind, lo:hi], nseg[ind, lo:hi], no_path)
     det = np.zeros((n_ind, batches), dtype=np.int64)
     for ind in range(n_ind):
@@ -422,10 +526,11 @@ def _trace_population(params, xs, ys, lx, ly, wx, wy, planes, cmin, cmax, zlo, z
 
 
 def _grid(x, y) -> tuple:
-    """The grid arrays every kernel entry takes: (xs, ys, lx, ly, wx, wy)."""
+    """The grid arrays every kernel entry takes: (xs, ys, lx, ly, wx, wy, bwx, bwy)."""
     x = np.ascontiguousarray(x, dtype=np.float64)
     y = np.ascontiguousarray(y, dtype=np.float64)
-    return x, y, cell_lookup(x), cell_lookup(y), np.diff(x), np.diff(y)
+    return (x, y, cell_lookup(x), cell_lookup(y), np.diff(x), np.diff(y),
+            block_widths(x), block_widths(y))
 
 
 def _prepare(hf: Heightfield):
@@ -436,7 +541,7 @@ def _prepare(hf: Heightfield):
         raise ValueError(f"expected z of shape (ny, nx) = ({grid[1].size}, {grid[0].size}), "
                          f"got {z.shape}")
     planes, cmin, cmax = heightfield_planes(grid[0], grid[1], z)
-    return grid + (planes, cmin, cmax, float(z.min()), float(z.max()))
+    return grid + (planes, cmin, cmax) + block_bounds(cmin, cmax) + (float(z.min()), float(z.max()))
 
 
 def trace_heightfield(scene: Scene, hf: Heightfield, photons: int, seed: int,
@@ -541,7 +646,8 @@ def trace_population(scene: Scene, x: np.ndarray, y: np.ndarray, zs: np.ndarray,
     zlo = zs.reshape(zs.shape[0], -1).min(axis=1)
     zhi = zs.reshape(zs.shape[0], -1).max(axis=1)
     start = time.perf_counter()
-    det, segs = _trace_population(scene.params, *_grid(x, y), planes, cmin, cmax, zlo, zhi,
+    bmin, bmax = block_bounds(cmin, cmax)
+    det, segs = _trace_population(scene.params, *_grid(x, y), planes, cmin, cmax, bmin, bmax, zlo, zhi,
                                   np.uint64(stream_key(seed)), photons, batches)
     return PopulationResult(det, photons, int(segs.sum(dtype=np.int64)),
                             time.perf_counter() - start)

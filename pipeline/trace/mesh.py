@@ -20,11 +20,14 @@ from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 
+from numba import njit, prange
+
 from pipeline.trace.result import TraceResult, outcome_counts
-from pipeline.trace.scene import REFLECTOR, WINDOW, X0, X1, Y0, Y1, Scene
-from pipeline.trace.sources import (
-    DRAW_SENSOR, DRAW_SURVIVAL, sample_photons, stream_key, uniforms, uniforms_per_draw,
+from pipeline.trace.scene import (
+    P_DEPTH, P_FACE, P_HEIGHT, P_MAXREF, P_R_REFLECTOR, P_R_WALLS, P_R_WINDOW, P_SENSOR_EFF,
+    P_U0, P_U1, P_V0, P_V1, P_WIDTH, REFLECTOR, WINDOW, X0, X1, Y0, Y1, Scene,
 )
+from pipeline.trace.sources import DRAW_SENSOR, DRAW_SURVIVAL, sample_photons, stream_key, uniform
 
 #: Offset (mm) of each relaunch along the surface normal, above float32's
 #: resolution at 100 mm (~8e-6 mm).
@@ -103,35 +106,115 @@ class MeshScene:
             self._pool = None
 
 
-def _nearest_plane(scene: Scene, o: np.ndarray, d: np.ndarray):
-    """Nearest analytic plane (window, walls) per ray: (t (n,), surface id (n,), -1 if none)."""
-    with np.errstate(divide="ignore", invalid="ignore"):
-        tz = np.where(d[:, 2] < 0, -o[:, 2] / d[:, 2], np.inf)
-        tx = np.where(d[:, 0] > 0, (scene.width - o[:, 0]) / d[:, 0],
-                      np.where(d[:, 0] < 0, -o[:, 0] / d[:, 0], np.inf))
-        ty = np.where(d[:, 1] > 0, (scene.depth - o[:, 1]) / d[:, 1],
-                      np.where(d[:, 1] < 0, -o[:, 1] / d[:, 1], np.inf))
-    stacked = np.stack([tz, tx, ty], axis=1)
-    which = np.argmin(stacked, axis=1)
-    t = stacked[np.arange(len(o)), which]
-    sx = np.where(d[:, 0] > 0, X1, X0)
-    sy = np.where(d[:, 1] > 0, Y1, Y0)
-    s = np.choose(which, [np.full(len(o), WINDOW), sx, sy])
-    s = np.where(np.isfinite(t), s, -1)
-    return t, s
+@njit(cache=True, parallel=True, error_model="numpy")
+def _advance(params, key, first, o, d, slot, nref, t_mesh, prim, normals, outcome, nref_out, keep):
+    """One bounce of every live photon, given Embree's nearest mesh hit.
 
-
-def _on_sensor(scene: Scene, s: np.ndarray, p: np.ndarray) -> np.ndarray:
-    """Whether each hit point p on surface s lies on the sensor rectangle."""
-    face = {"window": WINDOW, "x0": X0, "x1": X1, "y0": Y0, "y1": Y1}[scene.face]
-    if face == WINDOW:
-        u, v = p[:, 0], p[:, 1]
-    elif face in (X0, X1):
-        u, v = p[:, 1], p[:, 2]
-    else:
-        u, v = p[:, 0], p[:, 2]
-    u0, u1, v0, v1 = scene.rect
-    return (s == face) & (u >= u0) & (u <= u1) & (v >= v0) & (v <= v1)
+    Finds the nearest analytic plane (window, walls), picks the nearer of it
+    and the mesh, and applies the physics: escape, detection, the reflection
+    limit, survival, and the specular reflection with its relaunch offset.
+    Updates o, d, nref in place; marks in `keep` the photons still alive and
+    writes the others' outcome and reflection count at their slot (photon
+    id = first + slot).
+    """
+    width, depth, height = params[P_WIDTH], params[P_DEPTH], params[P_HEIGHT]
+    face = int(params[P_FACE])
+    u0, u1, v0, v1 = params[P_U0], params[P_U1], params[P_V0], params[P_V1]
+    max_ref = int(params[P_MAXREF])
+    sensor_eff = params[P_SENSOR_EFF]
+    for q in prange(o.shape[0]):
+        ox, oy, oz = o[q, 0], o[q, 1], o[q, 2]
+        dx, dy, dz = d[q, 0], d[q, 1], d[q, 2]
+        # analytic planes: window z = 0 and the four walls
+        t = np.inf
+        s = -1
+        if dz < 0.0:
+            t, s = -oz / dz, WINDOW
+        if dx != 0.0:
+            tt = ((width if dx > 0.0 else 0.0) - ox) / dx
+            if tt < t:
+                t, s = tt, (X1 if dx > 0.0 else X0)
+        if dy != 0.0:
+            tt = ((depth if dy > 0.0 else 0.0) - oy) / dy
+            if tt < t:
+                t, s = tt, (Y1 if dy > 0.0 else Y0)
+        if t_mesh[q] < t:
+            t, s = t_mesh[q], REFLECTOR
+        k = slot[q]
+        photon = first + k
+        keep[q] = False
+        if s < 0:
+            outcome[k] = OUT_ESCAPED
+            nref_out[k] = nref[q]
+            continue
+        px, py, pz = ox + t * dx, oy + t * dy, oz + t * dz
+        if s == WINDOW:
+            pz = 0.0
+        elif s == X0:
+            px = 0.0
+        elif s == X1:
+            px = width
+        elif s == Y0:
+            py = 0.0
+        elif s == Y1:
+            py = depth
+        if s != REFLECTOR and s != WINDOW and pz > height + WALL_TOP_SLACK:
+            outcome[k] = OUT_ESCAPED  # out over the walls
+            nref_out[k] = nref[q]
+            continue
+        if s == face:
+            if s == WINDOW:
+                fu, fv = px, py
+            elif s == X0 or s == X1:
+                fu, fv = py, pz
+            else:
+                fu, fv = px, pz
+            if u0 <= fu <= u1 and v0 <= fv <= v1:
+                if sensor_eff < 1.0 and uniform(key, photon, DRAW_SENSOR) >= sensor_eff:
+                    outcome[k] = OUT_ABSORBED
+                else:
+                    outcome[k] = OUT_DETECTED
+                nref_out[k] = nref[q]
+                continue
+        n_ref = nref[q] + 1
+        if n_ref > max_ref:
+            outcome[k] = OUT_LIMIT
+            nref_out[k] = nref[q]
+            continue
+        if s == REFLECTOR:
+            r = params[P_R_REFLECTOR]
+        elif s == WINDOW:
+            r = params[P_R_WINDOW]
+        else:
+            r = params[P_R_WALLS]
+        if r < 1.0 and uniform(key, photon, DRAW_SURVIVAL + n_ref) >= r:
+            outcome[k] = OUT_ABSORBED
+            nref_out[k] = n_ref
+            continue
+        if s == REFLECTOR:
+            f = prim[q]
+            nx_, ny_, nz_ = normals[f, 0], normals[f, 1], normals[f, 2]
+            if nx_ * dx + ny_ * dy + nz_ * dz > 0.0:  # face the incoming ray
+                nx_, ny_, nz_ = -nx_, -ny_, -nz_
+        elif s == WINDOW:
+            nx_, ny_, nz_ = 0.0, 0.0, 1.0
+        elif s == X0:
+            nx_, ny_, nz_ = 1.0, 0.0, 0.0
+        elif s == X1:
+            nx_, ny_, nz_ = -1.0, 0.0, 0.0
+        elif s == Y0:
+            nx_, ny_, nz_ = 0.0, 1.0, 0.0
+        else:
+            nx_, ny_, nz_ = 0.0, -1.0, 0.0
+        dn = 2.0 * (dx * nx_ + dy * ny_ + dz * nz_)
+        dx, dy, dz = dx - dn * nx_, dy - dn * ny_, dz - dn * nz_
+        norm = 1.0 / np.sqrt(dx * dx + dy * dy + dz * dz)
+        d[q, 0], d[q, 1], d[q, 2] = dx * norm, dy * norm, dz * norm
+        o[q, 0] = px + RELAUNCH_MM * nx_
+        o[q, 1] = py + RELAUNCH_MM * ny_
+        o[q, 2] = pz + RELAUNCH_MM * nz_
+        nref[q] = n_ref
+        keep[q] = True
 
 
 def trace_mesh(scene: Scene, mesh_scene: MeshScene, photons: int, seed: int,
@@ -152,83 +235,22 @@ def trace_mesh(scene: Scene, mesh_scene: MeshScene, photons: int, seed: int,
         raise ValueError(f"expected photons >= 1, got {photons}")
     start = time.perf_counter()
     key = np.uint64(stream_key(seed))
-    max_ref = scene.max_reflections
-    origins, dirs = sample_photons(scene.params, key, first_photon, photons)
-    ids = np.arange(first_photon, first_photon + photons, dtype=np.int64)
+    params = scene.params
+    o, d = sample_photons(params, key, first_photon, photons)
+    # slot: index into the per-photon outputs; the photon id is first_photon + slot
+    slot = np.arange(photons, dtype=np.int64)
+    nref_live = np.zeros(photons, dtype=np.int64)
     outcome = np.full(photons, -1, dtype=np.int8)
     nref = np.zeros(photons, dtype=np.int64)
-    live = np.arange(photons)
     segments = 0
-    refl_of = np.array([scene.r_window, scene.r_walls, scene.r_walls, scene.r_walls,
-                        scene.r_walls, scene.r_reflector])
-    # inward unit normals of the planes, by surface id (for the relaunch offset)
-    plane_normal = np.array([[0, 0, 1], [1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0]], float)
-    o, d = origins, dirs
-    while live.size:
-        segments += live.size
-        t_plane, s = _nearest_plane(scene, o, d)
+    while slot.size:
+        segments += slot.size
         t_mesh, prim = mesh_scene.intersect(o, d)
-        mesh_hit = t_mesh < t_plane
-        t = np.where(mesh_hit, t_mesh, t_plane)
-        s = np.where(mesh_hit, REFLECTOR, s)
-        p = o + np.where(np.isfinite(t), t, 0.0)[:, None] * d
-        # Out of the box: no surface ahead, or a wall hit above the walls.
-        escaped = (s < 0) | ((s != REFLECTOR) & (s != WINDOW) & (p[:, 2] > scene.height + WALL_TOP_SLACK))
-        on_sensor = ~escaped & _on_sensor(scene, s, p)
-        done = escaped.copy()
-        outcome[live[escaped]] = OUT_ESCAPED
-        if on_sensor.any():
-            hit_ids = live[on_sensor]
-            if scene.sensor_efficiency < 1.0:
-                u = uniforms(key, ids[hit_ids], DRAW_SENSOR)
-                outcome[hit_ids] = np.where(u >= scene.sensor_efficiency, OUT_ABSORBED, OUT_DETECTED)
-            else:
-                outcome[hit_ids] = OUT_DETECTED
-            done |= on_sensor
-        # Everything else reflects: count it, apply the limit and survival.
-        refl = ~done
-        idx = live[refl]
-        nref[idx] += 1
-        over = nref[idx] > max_ref
-        outcome[idx[over]] = OUT_LIMIT
-        nref[idx[over]] -= 1
-        refl_local = np.flatnonzero(refl)[~over]
-        idx = idx[~over]
-        r = refl_of[s[refl_local]]
-        if np.any(r < 1.0):
-            u = uniforms_per_draw(key, ids[idx], DRAW_SURVIVAL + nref[idx])
-            dead = u >= r
-            outcome[idx[dead]] = OUT_ABSORBED
-            refl_local = refl_local[~dead]
-            idx = idx[~dead]
-        # Reflect the survivors.
-        sl = s[refl_local]
-        dl = d[refl_local]
-        pl = p[refl_local]
-        normal = np.empty_like(dl)
-        on_mesh = sl == REFLECTOR
-        fn = mesh_scene.normals[prim[refl_local][on_mesh]]
-        # Orient the face normal against the incoming ray: the reflecting side.
-        flip = np.einsum("ij,ij->i", fn, dl[on_mesh]) > 0
-        fn[flip] *= -1
-        normal[on_mesh] = fn
-        normal[~on_mesh] = plane_normal[sl[~on_mesh]]
-        # Snap plane hits onto their plane before the offset.
-        snap = ~on_mesh
-        sp = sl[snap]
-        pp = pl[snap]
-        pp[sp == WINDOW, 2] = 0.0
-        pp[sp == X0, 0] = 0.0
-        pp[sp == X1, 0] = scene.width
-        pp[sp == Y0, 1] = 0.0
-        pp[sp == Y1, 1] = scene.depth
-        pl[snap] = pp
-        dn = np.einsum("ij,ij->i", dl, normal)
-        new_d = dl - 2.0 * dn[:, None] * normal
-        new_d /= np.linalg.norm(new_d, axis=1)[:, None]
-        o = pl + RELAUNCH_MM * normal
-        d = new_d
-        live = idx
-    counts = outcome_counts(outcome, nref, max_ref)
+        keep = np.empty(slot.size, dtype=np.bool_)
+        _advance(params, key, first_photon, o, d, slot, nref_live, t_mesh, prim,
+                 mesh_scene.normals, outcome, nref, keep)
+        if not keep.all():
+            o, d, slot, nref_live = o[keep], d[keep], slot[keep], nref_live[keep]
+    counts = outcome_counts(outcome, nref, scene.max_reflections)
     return TraceResult(engine="mesh", photons=photons, segments=int(segments), seed=seed,
                        seconds=time.perf_counter() - start, **counts)

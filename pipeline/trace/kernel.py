@@ -177,7 +177,7 @@ def _face_uv(s, x, y, z):
     return x, z
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", fastmath={"nsz", "arcp", "contract", "afn"})
 def trace_block(params, xs, ys, lx, ly, wx, wy, bwx, bwy, planes, cmin, cmax, bmin, bmax,
                 zlo, zhi, key, first, count, outcome, reflections, segments, path):
     """Trace photons first .. first+count-1 through one heightfield trap.

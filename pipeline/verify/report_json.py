@@ -1,0 +1,141 @@
+"""verify.json: the efficiency checks, the document, and its readable summary."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+from pipeline.verify.claims import z_score
+
+
+def efficiency_checks(result, claims: dict, settings) -> dict:
+    """The re-traced efficiency against the claims, as checks.
+
+    ``efficiency``: against the optimiser's claim, one-sided -- the part may
+    not fall short by more than ``tolerance`` combined standard errors plus
+    ``max_loss``.  ``engines_agree``: against the kernel on the very face the
+    part carries (geometry.json's smoothed efficiency), two-sided -- the
+    engines (and the export) agree within ``tolerance`` standard errors.
+    """
+    eff, err = result.efficiency, result.stderr
+    tol = settings.tolerance
+    out = {}
+    c = claims.get("optimiser")
+    if c is None:
+        out["efficiency"] = {"value": None, "limit": -tol, "pass": None, "unit": "standard errors",
+                             "rule": "", "skipped": "no claim found (surface.json / geometry.json next to the mesh)"}
+    else:
+        z = z_score(eff, err, c["efficiency"], c["stderr"])
+        shortfall = c["efficiency"] - eff
+        allowed = tol * math.hypot(err, c["stderr"]) + settings.max_loss
+        out["efficiency"] = {
+            "value": z, "limit": -tol, "pass": bool(shortfall <= allowed), "unit": "standard errors",
+            "rule": "re-traced minus claimed, in combined standard errors, >= limit "
+                    "(or the shortfall <= max_loss + tolerance standard errors)",
+            "claim": c, "shortfall": shortfall, "max_loss": settings.max_loss}
+    s = claims.get("smoothed")
+    if s is None:
+        out["engines_agree"] = {"value": None, "limit": tol, "pass": None, "unit": "standard errors",
+                                "rule": "", "skipped": "geometry.json has no smoothed-face efficiency"}
+    else:
+        z = z_score(eff, err, s["efficiency"], s["stderr"])
+        out["engines_agree"] = {
+            "value": z, "limit": tol, "pass": bool(abs(z) <= tol), "unit": "standard errors",
+            "rule": "|mesh engine on the part - kernel on its optical face| in combined standard errors <= limit",
+            "claim": s}
+    return out
+
+
+def verify_document(design, path, fmt: str, mesh, result, claims: dict, checks: dict,
+                    timings: dict) -> dict:
+    """The verify.json document (plain JSON types only)."""
+    c = claims.get("optimiser") or {}
+    failures = [name for name, ch in checks.items() if ch["pass"] is False]
+    z = checks["efficiency"]["value"]
+    return {
+        "design": design.name,
+        "mesh": str(path),
+        "format": fmt,
+        "units": "mm",
+        "efficiency": result.efficiency,
+        "stderr": result.stderr,
+        "photons": int(result.photons),
+        "seed": int(result.seed),
+        "engine": "mesh (Embree)",
+        "detected": int(result.detected),
+        "absorbed": int(result.absorbed),
+        "lost_limit": int(result.lost_limit),
+        "escaped": int(result.escaped),
+        "histogram": [int(h) for h in result.histogram],
+        "claimed_efficiency": c.get("efficiency"),
+        "claimed_stderr": c.get("stderr"),
+        "claimed_photons": c.get("photons"),
+        "claim_source": c.get("source"),
+        "z": z,
+        "checks": _plain(checks),
+        "failures": failures,
+        "pass": not failures,
+        "part": {"triangles": int(len(mesh.faces)), "vertices": int(len(mesh.vertices)),
+                 "bounds_mm": mesh.bounds.tolist()},
+        "settings": dataclasses.asdict(design.verify),
+        "timings_s": timings | {"trace_s": result.seconds},
+    }
+
+
+def _plain(x):
+    """numpy scalars/arrays and inf/nan to JSON-safe values."""
+    import numpy as np
+
+    if isinstance(x, dict):
+        return {k: _plain(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_plain(v) for v in x]
+    if isinstance(x, np.ndarray):
+        return _plain(x.tolist())
+    if isinstance(x, (np.bool_,)):
+        return bool(x)
+    if isinstance(x, np.integer):
+        return int(x)
+    if isinstance(x, (float, np.floating)):
+        x = float(x)
+        return x if math.isfinite(x) else None
+    return x
+
+
+def _fmt(v) -> str:
+    if v is None:
+        return "-"
+    if isinstance(v, float):
+        return f"{v:.4g}"
+    if isinstance(v, list):
+        return "[" + ", ".join(_fmt(e) for e in v) + "]"
+    return str(v)
+
+
+def failure_lines(doc: dict) -> list[str]:
+    """One line per failed check: name, value, limit, rule."""
+    lines = []
+    for name in doc["failures"]:
+        ch = doc["checks"][name]
+        extra = f" ({ch['note']})" if ch.get("note") else ""
+        lines.append(f"FAILED {name}: {_fmt(ch['value'])} {ch['unit']}, limit {_fmt(ch['limit'])}"
+                     f" -- {ch['rule']}{extra}")
+    return lines
+
+
+def summary(doc: dict) -> str:
+    """A readable multi-line summary of a verify.json document."""
+    lines = [f"{doc['design']}: verify {doc['mesh']} ({doc['format']}, {doc['part']['triangles']} triangles)"]
+    lines.append(f"  efficiency  {doc['efficiency']:.5f} +- {doc['stderr']:.5f}  "
+                 f"({doc['photons']} photons, seed {doc['seed']}, mesh engine)")
+    if doc["claimed_efficiency"] is not None:
+        lines.append(f"  claimed     {doc['claimed_efficiency']:.5f} +- {doc['claimed_stderr']:.5f}  "
+                     f"({doc['claimed_photons']} photons, {doc['claim_source']});  z = {doc['z']:+.2f}")
+    else:
+        lines.append("  claimed     - (no surface.json / geometry.json next to the mesh)")
+    for name, ch in doc["checks"].items():
+        state = {True: "ok  ", False: "FAIL", None: "skip"}[ch["pass"]]
+        what = ch.get("skipped") or f"{_fmt(ch['value'])} {ch['unit']} (limit {_fmt(ch['limit'])})"
+        lines.append(f"  {state} {name:15s} {what}")
+    lines.append("  PASS" if doc["pass"] else "  FAIL: " + ", ".join(doc["failures"]))
+    return "\n".join(lines)

@@ -49,13 +49,16 @@ def test_flat_shell_volume_and_genus():
     g = design.geometry
     part = build_part(design, Heightfield.flat(W, D, c, N, N))
     lw, t, top = g.lip_width, g.thickness, H + g.flange_thickness
+    # the back is lifted by the sampling allowance (spacing^2 / 8t), never below t
+    lift = part.back.lift
+    assert 0 < lift < 0.005 * t
     inner = (W - 2 * lw) * (D - 2 * lw)
-    expected = (W * D - inner) * (top - c) + inner * t + flange_plate_area(g) * g.flange_thickness
+    expected = (W * D - inner) * (top - c) + inner * (t + lift) + flange_plate_area(g) * g.flange_thickness
     assert part.manifold.volume() == pytest.approx(expected, rel=1e-9)
     assert part.mesh.volume == pytest.approx(expected, rel=1e-9)
     assert part.manifold.genus() == 4 and part.info["genus"] == 4
     assert part.info["bodies"] == 1
-    assert part.info["thickness"]["min_measured_mm"] == pytest.approx(t, abs=1e-6)
+    assert part.info["thickness"]["min_measured_mm"] == pytest.approx(t + lift, abs=1e-6)
     assert part.info["min_wall_mm"] == pytest.approx(min(t, lw, g.flange_thickness), rel=1e-3)
 
 

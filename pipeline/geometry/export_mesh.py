@@ -44,8 +44,9 @@ def threemf_bytes(mesh, name: str = "reflector") -> bytes:
 
     v = np.asarray(mesh.vertices, np.float64)
     f = np.asarray(mesh.faces, np.int64)
-    verts = "".join(f'<vertex x="{a!r}" y="{b!r}" z="{c!r}"/>' for a, b, c in v.tolist())
-    tris = "".join(f'<triangle v1="{a}" v2="{b}" v3="{c}"/>' for a, b, c in f.tolist())
+    # one C-level format call per block (17 significant digits round-trip a double)
+    verts = ('<vertex x="%.17g" y="%.17g" z="%.17g"/>' * len(v)) % tuple(v.ravel().tolist())
+    tris = ('<triangle v1="%d" v2="%d" v3="%d"/>' * len(f)) % tuple(f.ravel().tolist())
     model = (
         '<?xml version="1.0" encoding="UTF-8"?>\n'
         '<model unit="millimeter" xml:lang="en-US" '

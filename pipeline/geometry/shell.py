@@ -74,23 +74,25 @@ def offset_back(surface, rect: tuple[float, float, float, float], thickness: flo
     GX, GY = np.meshgrid(gx, gy)
     zg = fine(np.stack([GY, GX], axis=-1))
     spline = RectBivariateSpline(gx, gy, zg.T, kx=3, ky=3, s=0)
-    # Between its nodes the spline may dip under the envelope: measure the
-    # closest approach on the fine grid and lift the back by the shortfall.
+    # Between its nodes the spline may dip under the envelope, and the envelope
+    # of balls on samples dips between them by at most (spacing along the
+    # face)^2 / (8 t): lift the back by both, so it is never nearer than t.
     inside = np.ix_((ys >= y0) & (ys <= y1), (xs >= x0) & (xs <= x1))
-    BX, BY = X[inside], Y[inside]
-    back_pts = np.column_stack([BX.ravel(), BY.ravel(), spline.ev(BX.ravel(), BY.ravel())])
-    face_pts = np.column_stack([X.ravel(), Y.ravel(), z.ravel()])
-    lift = max(0.0, thickness - measured_thickness(face_pts, back_pts))
+    below = dilated[inside] - spline.ev(X[inside], Y[inside])
+    gy, gx = np.gradient(z, hy, hx)
+    along = max(hx, hy) ** 2 * (1.0 + float((gx**2 + gy**2).max()))
+    lift = max(0.0, float(below.max())) + along / (8.0 * thickness)
     return OffsetBack(spline, float(thickness), float(lift))
 
 
-def measured_thickness(face_pts: np.ndarray, back_pts: np.ndarray) -> float:
+def measured_thickness(face_pts: np.ndarray, back_pts: np.ndarray, bound: float = np.inf) -> float:
     """Smallest distance from any back point to the face samples, mm.
 
     face_pts, back_pts : (n, 3) float, mm.  The face samples must be dense
     (spacing << thickness); the estimate errs high by under spacing^2 / (8 t).
+    bound : distances beyond it are not searched (the answer is then inf).
     """
     from scipy.spatial import cKDTree
 
-    d, _ = cKDTree(face_pts).query(back_pts, k=1)
+    d, _ = cKDTree(face_pts).query(back_pts, k=1, distance_upper_bound=bound)
     return float(d.min())

@@ -19,7 +19,7 @@ def to_manifold(vertices: np.ndarray, faces: np.ndarray, label: str):
 
     mesh = mf.Mesh64(vert_properties=np.ascontiguousarray(vertices, dtype=np.float64),
                      tri_verts=np.ascontiguousarray(faces, dtype=np.uint64))
-    return check_manifold(mf.Manifold(mesh), label)
+    return check_manifold(mf.Manifold(mesh), label, one_body=False)
 
 
 def box(x0, x1, y0, y1, z0, z1):
@@ -47,19 +47,19 @@ def build_solid(layout: Layout, x, y, z_face, back=None, back_grid=None):
     v, f = slab(x, y, z_face, np.full_like(z_face, z_big))
     above = to_manifold(v, f, "optical column") + box(
         L.outline[0] - 1, L.outline[1] + 1, L.outline[2] - 1, L.outline[3] + 1, L.flange_bottom, z_big + 1)
-    above = check_manifold(above, "region above the optical face and the wall tops")
+    above = check_manifold(above, "region above the optical face and the wall tops", one_body=False)
 
     if L.back == "flat":
         keep = box(*L.outline, L.z_low - 1, L.z_top)
     else:
         rim = box(*L.outline, L.z_low - 2, L.flange_top) - box(
             *L.inset(L.lip_width), L.z_low - 3, L.flange_top + 1)
-        rim = check_manifold(rim, "flange and lip outline", genus=1)
+        rim = check_manifold(rim, "flange and lip outline", genus=1, one_body=False)
         xb, yb = back_grid
         zb = back.grid(xb, yb) if hasattr(back, "grid") else back(*np.meshgrid(xb, yb))
         v, f = slab(xb, yb, np.full_like(zb, L.z_low - 1), zb)
         keep = rim + to_manifold(v, f, "offset back")
-    keep = check_manifold(keep, "region below the back")
+    keep = check_manifold(keep, "region below the back", one_body=False)
 
     part = check_manifold(above ^ keep, "part before holes", genus=0)
     if L.holes:

@@ -22,8 +22,12 @@ OPPOSITE_COS = -0.9
 RAY_EPS_MM = 1e-3
 
 
-def check_manifold(m, label: str, genus: int | None = None):
-    """Raise CheckFailed unless `m` is one non-empty manifold solid (of this genus)."""
+def check_manifold(m, label: str, genus: int | None = None, one_body: bool = True):
+    """Raise CheckFailed unless `m` is one non-empty manifold solid (of this genus).
+
+    one_body=False skips the body count (a decomposition, the costly part) for
+    construction pieces that are one body by construction.
+    """
     import manifold3d as mf
 
     status = m.status()
@@ -31,7 +35,7 @@ def check_manifold(m, label: str, genus: int | None = None):
         raise CheckFailed(f"geometry: {label}: not a manifold solid ({status.name})")
     if m.is_empty() or m.volume() <= 0:
         raise CheckFailed(f"geometry: {label}: empty, no volume")
-    bodies = len(m.decompose())
+    bodies = len(m.decompose()) if one_body else 1
     if bodies != 1:
         raise CheckFailed(f"geometry: {label}: {bodies} separate bodies, expected one")
     if genus is not None and m.genus() != genus:

@@ -104,7 +104,7 @@ def build_part(design, hf: Heightfield, source: str = "<surface>") -> Part:
     xb, yb = inset_grid(x, half, W - half), inset_grid(y, half, D - half)
     back, zb_max = None, -np.inf
     if g.back == "shell":
-        spacing = max(min(np.diff(x).min(), np.diff(y).min()), g.thickness)
+        spacing = max(min(np.diff(x).min(), np.diff(y).min()), g.thickness / 2)
         back = offset_back(sm.surface, (half, W - half, half, D - half), g.thickness, spacing)
         zb_max = float(back.grid(xb, yb).max())
     layout = make_layout(design, float(z.max()), zb_max)
@@ -138,10 +138,11 @@ def _thickness(g, surface, layout, W, D, back, xb, yb, z_face) -> dict:
     face_pts = np.column_stack([X.ravel(), Y.ravel(), surface(X, Y).ravel()])
     BX, BY = np.meshgrid(xb, yb)
     back_pts = np.column_stack([BX.ravel(), BY.ravel(), back(BX, BY).ravel()])
-    t = measured_thickness(face_pts, back_pts)
+    t = min(measured_thickness(face_pts, back_pts, bound=2 * g.thickness), 2 * g.thickness)
     if t < 0.95 * g.thickness:
         log.warning("shell thickness %.3g mm at its thinnest (nominal %.3g mm)", t, g.thickness)
     out["min_measured_mm"] = t
+    out["back_lift_mm"] = back.lift
     return out
 
 

@@ -1,0 +1,121 @@
+"""`run_design`: optimize, shape and verify one design into one run folder.
+
+    summary = run_design(design, "exports/arapuca-parallel")
+
+The same stages as the commands, called as plain functions.  Resumable: with
+``resume=True`` the optimiser continues from its checkpoint (a finished run
+just reloads); shape and verify are re-done, since they take seconds and
+their inputs may have changed.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import logging
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable
+
+from pipeline.atomic import write_json
+
+log = logging.getLogger(__name__)
+
+
+@dataclass
+class RunSummary:
+    """What a run produced (all efficiencies with their standard errors)."""
+
+    design: str
+    out_dir: str
+    initial_best: float | None
+    optimised: dict
+    exported: dict
+    verify_pass: bool
+    failures: list[str]
+    files: list[str]
+    seconds: dict = field(default_factory=dict)
+
+    def to_dict(self) -> dict:
+        return dict(self.__dict__)
+
+
+def initial_best(run_dir: Path) -> float | None:
+    """Best (noisy) fitness of the initial population, from history.csv's generation 0."""
+    path = Path(run_dir) / "history.csv"
+    if not path.is_file():
+        return None
+    with open(path, newline="") as fh:
+        for row in csv.DictReader(fh):
+            if row.get("generation") == "0":
+                return float(row["best"])
+    return None
+
+
+def run_design(design, out_dir, *, resume: bool = False, workers: int = 1,
+               scheduler: str | None = None, verify_photons: int | None = None,
+               verify_seed: int | None = None, report: bool = True,
+               on_generation: Callable | None = None,
+               on_stage: Callable[[str], None] | None = None) -> RunSummary:
+    """Optimize, shape, verify (and report) `design` into `out_dir`.
+
+    Parameters
+    ----------
+    design : Design
+        Validated design, with any command-line overrides already applied.
+    resume : bool
+        Continue the optimiser from `out_dir/checkpoint.npz` if it exists.
+    on_generation : callable(record, seconds), optional
+        Progress callback of the optimiser.
+    on_stage : callable(name), optional
+        Called when each stage starts ("optimize", "shape", "verify", "report").
+    """
+    from pipeline.ga.run import optimize
+    from pipeline.geometry.stage import shape
+    from pipeline.verify.stage import verify
+
+    out = Path(out_dir)
+    stage = on_stage or (lambda name: None)
+    seconds = {}
+
+    stage("optimize")
+    t0 = time.perf_counter()
+    resume_opt = resume and (out / "checkpoint.npz").is_file()
+    result = optimize(design, out, resume=resume_opt, workers=workers, scheduler=scheduler,
+                      on_generation=on_generation)
+    seconds["optimize"] = time.perf_counter() - t0
+
+    stage("shape")
+    t0 = time.perf_counter()
+    geometry = shape(design, result.surface, out, source=str(out / "surface.npz"))
+    seconds["shape"] = time.perf_counter() - t0
+
+    stage("verify")
+    t0 = time.perf_counter()
+    checked = verify(design, out / "reflector.stl", verify_photons, verify_seed, out_dir=out)
+    seconds["verify"] = time.perf_counter() - t0
+
+    if report:
+        stage("report")
+        t0 = time.perf_counter()
+        try:
+            from pipeline.report import build_report
+        except ImportError:  # the report stage is optional for a run
+            log.warning("report stage not available; report.md not written")
+        else:
+            build_report(design, out)
+        seconds["report"] = time.perf_counter() - t0
+
+    failures = [name for name, c in checked.get("checks", {}).items() if not c.get("pass")]
+    files = sorted(p.name for p in out.iterdir() if p.is_file() and not p.name.startswith("."))
+    summary = RunSummary(
+        design=design.name, out_dir=str(out), initial_best=initial_best(out),
+        optimised={"efficiency": result.efficiency, "stderr": result.stderr, "photons": result.photons,
+                   "generation": result.generation, "evaluations": result.evaluations},
+        exported={"efficiency": checked.get("efficiency"), "stderr": checked.get("stderr"),
+                  "photons": checked.get("photons"), "z": checked.get("z")},
+        verify_pass=bool(checked.get("pass")), failures=failures, files=files, seconds=seconds,
+    )
+    write_json(out / "run.json", summary.to_dict())
+    return summary

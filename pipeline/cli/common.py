@@ -1,0 +1,45 @@
+"""Pieces shared by the commands that optimise (`optimize`, `run`)."""
+
+from __future__ import annotations
+
+import contextlib
+import re
+
+
+def load_with_overrides(args):
+    """The design of `args.design` with the optimize options applied to [ga], validated."""
+    from pipeline.design import load_design
+    from pipeline.errors import InputError
+    from pipeline.ga.settings import override
+
+    design = load_design(args.design)
+    design = design.replace(ga=override(
+        design.ga, source=args.design, generations=args.generations, population=args.population,
+        photons=args.photons, seed=args.seed, optimizer=args.optimizer))
+    if args.workers < 1:
+        raise InputError("command line", "--workers", f"must be >= 1, got {args.workers}")
+    if args.scheduler is not None and not re.fullmatch(r"(tcp|tls|inproc|ucx)://\S+", args.scheduler):
+        raise InputError("command line", "--scheduler",
+                         f"expected an address like tcp://HOST:PORT, got {args.scheduler!r}")
+    return design
+
+
+@contextlib.contextmanager
+def progress(design):
+    """A rich progress bar over the generations; yields the optimiser's callback."""
+    from rich.console import Console
+    from rich.progress import (BarColumn, MofNCompleteColumn, Progress, TextColumn,
+                               TimeElapsedColumn, TimeRemainingColumn)
+
+    console = Console(stderr=True)
+    with Progress(TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(),
+                  TextColumn("best {task.fields[best]}"), TimeElapsedColumn(),
+                  TextColumn("ETA"), TimeRemainingColumn(), console=console,
+                  transient=False) as bar:
+        task = bar.add_task(f"{design.name} ({design.ga.optimizer})",
+                            total=design.ga.generations + 1, best="-")
+
+        def on_generation(record, seconds):
+            bar.update(task, completed=record.generation + 1, best=f"{record.best:.4f}")
+
+        yield on_generation

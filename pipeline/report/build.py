@@ -1,0 +1,234 @@
+"""`build_report(design, run_dir) -> Path`: report.md and its PNGs, from the run folder's files.
+
+Everything is recomputed from the files (and the design) with fixed seeds,
+so the report rebuilds identically.  A missing optional input skips its
+figure with a note in the report, never an error.
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from pipeline.atomic import write_text
+from pipeline.report import figures
+from pipeline.report.inputs import RunFiles, read_run
+
+log = logging.getLogger(__name__)
+
+REPORT = "report.md"
+
+
+@dataclass(frozen=True)
+class ReportSettings:
+    """How much tracing the report does (defaults: a few seconds at paper scale).
+
+    repeats, repeat_photons : the efficiency histogram: `repeats` traces of
+        the same surface, `repeat_photons` each (None: the design's
+        ``ga.photons``, what one GA evaluation sees), seeds seed, seed+1, ...
+    reflections_photons : photons of the reflection-count histogram.
+    paths : photon paths drawn.
+    initial_photons : photons per individual when the initial best is
+        reconstructed (None: ``ga.photons``).
+    seed : first seed of every trace the report makes.
+    """
+
+    repeats: int = 200
+    repeat_photons: int | None = None
+    reflections_photons: int = 100_000
+    paths: int = 12
+    initial_photons: int | None = None
+    seed: int = 1000
+
+
+def sensor_rect(design):
+    """(face, (u0, u1, v0, v1)) of the design's sensor."""
+    (cu, cv), (su, sv) = design.sensor.center, design.sensor.size
+    return design.sensor.face, (cu - su / 2, cu + su / 2, cv - sv / 2, cv + sv / 2)
+
+
+def sensor_corners(design) -> np.ndarray:
+    """(4, 3) corners of the sensor rectangle in the box frame, mm."""
+    face, (u0, u1, v0, v1) = sensor_rect(design)
+    W, D = design.box.width, design.box.depth
+    uv = [(u0, v0), (u1, v0), (u1, v1), (u0, v1)]
+    place = {"window": lambda u, v: (u, v, 0.0), "x0": lambda u, v: (0.0, u, v),
+             "x1": lambda u, v: (W, u, v), "y0": lambda u, v: (u, 0.0, v),
+             "y1": lambda u, v: (u, D, v)}[face]
+    return np.array([place(u, v) for u, v in uv])
+
+
+def initial_best(design, photons: int):
+    """The initial population's best, reconstructed from the design.
+
+    The GA's generation 0 is deterministic (spherical sections, see
+    docs/optimizer.md); each is traced on the photons of generation 1's seed
+    and the one with most detections is returned, with its efficiency.
+    (The GA ranks by the sign test; the mean's winner may differ from the
+    sign test's in a near tie.)
+    """
+    from pipeline.ga.run import Problem, photon_seed
+    from pipeline.surface_io import Heightfield
+    from pipeline.trace.kernel import trace_population
+    from pipeline.trace.scene import Scene
+
+    problem = Problem.from_design(design)
+    zs = problem.heights(problem.initial_genes(design.ga.population))
+    res = trace_population(Scene.from_design(design), problem.x, problem.y, zs, photons,
+                           photon_seed(design.ga.seed, 1))
+    k = int(np.argmax(res.detected))
+    return Heightfield(problem.x, problem.y, zs[k]), float(res.efficiency[k])
+
+
+def _fmt(v, digits: int = 4) -> str:
+    if v is None:
+        return "-"
+    if isinstance(v, float):
+        return f"{v:.{digits}g}" if abs(v) < 1e4 else f"{v:.4g}"
+    return str(v)
+
+
+def build_report(design, run_dir, settings: ReportSettings | None = None) -> Path:
+    """Write run_dir/report.md and its PNGs; return the report's path.
+
+    Parameters
+    ----------
+    design : Design
+        The design the run was made with.
+    run_dir : path
+        The run folder (surface.npz, surface.json, history.csv, geometry.json,
+        verify.json; each optional).
+    settings : ReportSettings, optional
+
+    Raises
+    ------
+    InputError
+        The folder is missing, holds none of the artifacts, or one is unreadable.
+    """
+    from pipeline.trace.kernel import trace_heightfield, trace_paths
+    from pipeline.trace.scene import Scene
+
+    s = settings or ReportSettings()
+    run = read_run(design, Path(run_dir))
+    folder = run.folder
+    scene = Scene.from_design(design)
+    made: dict[str, str] = {}
+    notes = list(run.notes)
+    stats = {}
+
+    if run.history is not None and run.history["generation"].size:
+        figures.convergence(run.history, folder / "convergence.png", run.surface_json)
+        made["convergence"] = "convergence.png"
+    elif run.history is not None:
+        notes.append("history.csv has no generations: no convergence curve")
+
+    hf = run.surface
+    if hf is not None:
+        sensor = sensor_rect(design)
+        figures.height_map(hf, folder / "surface-map.png", sensor=sensor)
+        figures.surface_3d(hf, folder / "surface-3d.png", design.box.height)
+        made["surface-map"], made["surface-3d"] = "surface-map.png", "surface-3d.png"
+
+        initial, initial_note = run.initial, "saved by the run"
+        if initial is None:
+            n0 = s.initial_photons or design.ga.photons
+            initial, eff0 = initial_best(design, n0)
+            initial_note = (f"reconstructed: best of the {design.ga.population} initial spheres "
+                            f"by mean efficiency on {n0} photons ({eff0:.4f})")
+        if initial.z.shape == hf.z.shape:
+            figures.before_after(initial, hf, folder / "before-after.png")
+            made["before-after"] = "before-after.png"
+            stats["initial"] = initial_note
+        else:
+            notes.append("initial best is on another grid than surface.npz: no before/after figure")
+
+        n_rep = s.repeat_photons or design.ga.photons
+        eff = np.array([trace_heightfield(scene, hf, n_rep, s.seed + i).efficiency
+                        for i in range(s.repeats)])
+        stats["histoefficiency"] = figures.efficiency_histogram(eff, n_rep, folder / "histoefficiency.png")
+        made["histoefficiency"] = "histoefficiency.png"
+
+        r = trace_heightfield(scene, hf, s.reflections_photons, s.seed + s.repeats)
+        mesh_hist = run.verify.get("histogram") if run.verify else None
+        figures.reflections_histogram(r.histogram, folder / "reflections.png", mesh_hist)
+        made["reflections"] = "reflections.png"
+        stats["reflections"] = {"photons": r.photons, "efficiency": r.efficiency, "stderr": r.stderr,
+                                "mean_reflections": float(np.average(np.arange(r.histogram.size),
+                                                                     weights=r.histogram))
+                                if r.histogram.sum() else None}
+
+        paths = trace_paths(scene, hf, s.paths, s.seed + s.repeats + 1)
+        figures.photon_paths(paths, hf, design.box, sensor_corners(design), folder / "paths.png")
+        made["paths"] = "paths.png"
+
+    text = render(design, run, made, stats, notes)
+    write_text(folder / REPORT, text)
+    log.info("wrote %s (%d figures)", folder / REPORT, len(made))
+    return folder / REPORT
+
+
+def render(design, run: RunFiles, made: dict, stats: dict, notes: list) -> str:
+    """report.md's text."""
+    L = [f"# Run report: {design.name}", "",
+         f"Design `{design.path}`: box {design.box.width:g} x {design.box.depth:g} x {design.box.height:g} mm, "
+         f"sensor on `{design.sensor.face}` ({design.sensor.size[0]:g} x {design.sensor.size[1]:g} mm), "
+         f"{design.source.kind} source, up to {design.optics.max_reflections} reflections.", ""]
+    L += ["## Results", "", "| quantity | value |", "|---|---|"]
+    sj = run.surface_json
+    if sj:
+        L.append(f"| optimised efficiency (surface.json) | {_fmt(sj.get('efficiency'))} +- "
+                 f"{_fmt(sj.get('stderr'), 2)} ({sj.get('photons', '-')} photons) |")
+        L.append(f"| generations / evaluations | {sj.get('generation', '-')} / {sj.get('evaluations', '-')} |")
+    if run.history is not None and run.history["generation"].size:
+        h = run.history
+        L.append(f"| best fitness, generation 0 -> {int(h['generation'][-1])} | "
+                 f"{_fmt(float(h['best'][0]))} -> {_fmt(float(h['best'][-1]))} |")
+    if "initial" in stats:
+        L.append(f"| initial best (before/after figure) | {stats['initial']} |")
+    g = run.geometry
+    if g:
+        L.append(f"| part | {_fmt(g.get('volume_mm3'))} mm^3, {g.get('triangles', '-')} triangles, "
+                 f"genus {g.get('genus', '-')} |")
+        sm = g.get("smoothing") or {}
+        if "departure_max_mm" in sm:
+            L.append(f"| smoothing departure | max {_fmt(sm['departure_max_mm'], 3)} mm, "
+                     f"rms {_fmt(sm.get('departure_rms_mm'), 3)} mm |")
+    v = run.verify
+    if v:
+        verdict = "PASS" if v.get("pass") else "FAIL: " + ", ".join(v.get("failures", []))
+        L.append(f"| exported part, mesh engine (verify.json) | {_fmt(v.get('efficiency'))} +- "
+                 f"{_fmt(v.get('stderr'), 2)} ({v.get('photons')} photons), z = {_fmt(v.get('z'), 3)} |")
+        L.append(f"| verification | {verdict} |")
+    if "histoefficiency" in stats:
+        st = stats["histoefficiency"]
+        L.append(f"| repeated measurement ({st['repeats']} x {st['photons']} photons) | mean "
+                 f"{st['mean']:.4f}, std {st['std']:.4f} (binomial {st['binomial_std']:.4f}) |")
+    if "reflections" in stats and stats["reflections"]["mean_reflections"] is not None:
+        st = stats["reflections"]
+        L.append(f"| mean reflections before detection ({st['photons']} photons) | "
+                 f"{st['mean_reflections']:.2f} |")
+    if v and v.get("checks"):
+        L += ["", "## Verification checks", "", "| check | value | limit | result |", "|---|---|---|---|"]
+        for name, ch in v["checks"].items():
+            res = {True: "pass", False: "**FAIL**", None: "skipped"}[ch.get("pass")]
+            L.append(f"| {name} | {_fmt(ch.get('value'))} {ch.get('unit', '')} | {_fmt(ch.get('limit'))} | {res} |")
+    captions = {
+        "convergence": "Convergence: best and mean (+- std) selection fitness per generation.",
+        "surface-map": "The optimised heightfield, height map (sensor in red when on the window).",
+        "surface-3d": "The optimised heightfield in 3D, seen from below (the optical side).",
+        "before-after": "Before / after: the initial best and the optimised surface, and a profile.",
+        "histoefficiency": "Efficiency of the same surface over repeated measurements with different "
+                           "seeds, against the binomial expectation.",
+        "reflections": "Reflections before detection.",
+        "paths": "A few photon paths in the box.",
+    }
+    L += ["", "## Figures", ""]
+    for key, file in made.items():
+        L += [f"![{key}]({file})", "", captions[key], ""]
+    if notes:
+        L += ["## Skipped", ""] + [f"- {n}" for n in notes] + [""]
+    L += ["Rebuild with `pipeline report DIR` (the figures are recomputed from the files with fixed seeds).", ""]
+    return "\n".join(L)

@@ -1,0 +1,190 @@
+"""The report's figures: one function per figure, each writes one PNG (matplotlib, Agg).
+
+Figures are built on `matplotlib.figure.Figure` directly (no pyplot, no
+global state) and written atomically.  Inputs are plain arrays and dicts.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from pipeline.atomic import write_with
+
+DPI = 110
+
+
+def _figure(w: float = 6.4, h: float = 4.4):
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(w, h), layout="constrained")
+    FigureCanvasAgg(fig)
+    return fig
+
+
+def _save(fig, path) -> None:
+    write_with(path, lambda tmp: fig.savefig(tmp, format="png", dpi=DPI))
+
+
+def convergence(history: dict, path, claim: dict | None = None) -> None:
+    """Best and mean (+- std) fitness per generation (history.csv)."""
+    g, best, mean, std = (history[k] for k in ("generation", "best", "mean", "std"))
+    fig = _figure()
+    ax = fig.add_subplot()
+    ax.fill_between(g, mean - std, mean + std, alpha=0.2, color="C0", label="mean +- std")
+    ax.plot(g, mean, color="C0", lw=1)
+    ax.plot(g, best, color="C3", lw=1.5, label="best (selection fitness)")
+    if claim is not None:
+        ax.axhline(claim["efficiency"], color="k", ls="--", lw=1,
+                   label=f"re-traced best {claim['efficiency']:.4f}")
+    ax.set_xlabel("generation")
+    ax.set_ylabel("efficiency")
+    ax.set_title("convergence")
+    ax.legend(loc="lower right")
+    ax.grid(alpha=0.3)
+    _save(fig, path)
+
+
+def height_map(hf, path, title: str = "optimised heightfield", sensor=None) -> None:
+    """Heights z(x, y) as a colour map, mm."""
+    fig = _figure(6.4, 4.8)
+    ax = fig.add_subplot()
+    m = ax.pcolormesh(hf.x, hf.y, hf.z, shading="gouraud", cmap="viridis")
+    ax.contour(hf.x, hf.y, hf.z, levels=10, colors="w", linewidths=0.4, alpha=0.6)
+    fig.colorbar(m, ax=ax, label="z (mm)")
+    if sensor is not None:
+        _draw_sensor_2d(ax, sensor)
+    ax.set_aspect("equal")
+    ax.set_xlabel("x (mm)")
+    ax.set_ylabel("y (mm)")
+    ax.set_title(title)
+    _save(fig, path)
+
+
+def _draw_sensor_2d(ax, sensor) -> None:
+    face, (u0, u1, v0, v1) = sensor
+    if face == "window":
+        ax.plot([u0, u1, u1, u0, u0], [v0, v0, v1, v1, v0], color="r", lw=1.2, label="sensor")
+
+
+def surface_3d(hf, path, height: float, title: str = "optimised heightfield (3D)") -> None:
+    """The heightfield as a 3D surface in the box (optical face seen from below)."""
+    import mpl_toolkits.mplot3d  # noqa: F401 - registers the 3d projection
+
+    fig = _figure(6.4, 5.0)
+    ax = fig.add_subplot(projection="3d")
+    X, Y = np.meshgrid(hf.x, hf.y)
+    step = max(1, max(hf.x.size, hf.y.size) // 64)
+    ax.plot_surface(X[::step, ::step], Y[::step, ::step], hf.z[::step, ::step], cmap="viridis",
+                    linewidth=0, antialiased=True, rstride=1, cstride=1)
+    ax.set_zlim(0, height)
+    ax.set_xlabel("x (mm)")
+    ax.set_ylabel("y (mm)")
+    ax.set_zlabel("z (mm)")
+    ax.view_init(elev=-25, azim=-60)
+    ax.set_title(title)
+    _save(fig, path)
+
+
+def before_after(initial, final, path, labels=("initial best", "optimised")) -> None:
+    """Two height maps on one colour scale and their middle profiles."""
+    fig = _figure(10.0, 4.2)
+    axes = fig.subplots(1, 3)
+    lo = min(initial.z.min(), final.z.min())
+    hi = max(initial.z.max(), final.z.max())
+    for ax, hf, label in zip(axes[:2], (initial, final), labels):
+        m = ax.pcolormesh(hf.x, hf.y, hf.z, shading="gouraud", cmap="viridis", vmin=lo, vmax=hi)
+        ax.set_aspect("equal")
+        ax.set_title(label)
+        ax.set_xlabel("x (mm)")
+    axes[0].set_ylabel("y (mm)")
+    fig.colorbar(m, ax=axes[:2], label="z (mm)", shrink=0.8)
+    ax = axes[2]
+    for hf, label, c in ((initial, labels[0], "C1"), (final, labels[1], "C0")):
+        j = hf.y.size // 2
+        ax.plot(hf.x, hf.z[j], color=c, label=f"{label}, y = {hf.y[j]:.0f} mm")
+    ax.set_xlabel("x (mm)")
+    ax.set_ylabel("z (mm)")
+    ax.set_title("profile")
+    ax.legend(fontsize=7)
+    ax.grid(alpha=0.3)
+    _save(fig, path)
+
+
+def efficiency_histogram(eff: np.ndarray, photons: int, path) -> dict:
+    """Histogram of the efficiency over repeated measurements (the paper's "histoefficiency").
+
+    Returns the statistics shown: mean, std, and the binomial std at the mean.
+    """
+    eff = np.asarray(eff, dtype=np.float64)
+    mean, std = float(eff.mean()), float(eff.std(ddof=1)) if eff.size > 1 else 0.0
+    binom = float(np.sqrt(max(mean * (1 - mean), 0.0) / photons))
+    fig = _figure()
+    ax = fig.add_subplot()
+    bins = max(8, min(40, eff.size // 5))
+    ax.hist(eff, bins=bins, density=True, color="C0", alpha=0.7,
+            label=f"{eff.size} repeats of {photons} photons")
+    if binom > 0:
+        xs = np.linspace(eff.min() - binom, eff.max() + binom, 200)
+        ax.plot(xs, np.exp(-0.5 * ((xs - mean) / binom) ** 2) / (binom * np.sqrt(2 * np.pi)),
+                color="C3", label=f"binomial, sigma = {binom:.4f}")
+    ax.set_xlabel("efficiency")
+    ax.set_ylabel("density")
+    ax.set_title(f"efficiency of one surface: mean {mean:.4f}, std {std:.4f}")
+    ax.legend()
+    _save(fig, path)
+    return {"repeats": int(eff.size), "photons": int(photons), "mean": mean, "std": std,
+            "binomial_std": binom}
+
+
+def reflections_histogram(hist: np.ndarray, path, mesh_hist=None) -> None:
+    """Detected photons by number of reflections before detection (fractions)."""
+    hist = np.asarray(hist, dtype=np.float64)
+    fig = _figure()
+    ax = fig.add_subplot()
+    k = np.arange(hist.size)
+    ax.bar(k - 0.2, hist / max(hist.sum(), 1), width=0.4, color="C0", label="kernel, optimised surface")
+    if mesh_hist is not None:
+        mh = np.asarray(mesh_hist, dtype=np.float64)
+        ax.bar(np.arange(mh.size) + 0.2, mh / max(mh.sum(), 1), width=0.4, color="C2",
+               label="mesh engine, exported part (verify.json)")
+    last = int(np.flatnonzero(hist)[-1]) if hist.any() else 0
+    ax.set_xlim(-0.7, max(last, 3) + 0.7)
+    ax.set_xlabel("reflections before detection")
+    ax.set_ylabel("fraction of detected photons")
+    ax.set_title("reflection counts")
+    ax.legend()
+    _save(fig, path)
+
+
+def photon_paths(paths: list, hf, box, sensor_corners: np.ndarray, path) -> None:
+    """A few photon paths in the box: detected green, others grey; the surface as a mesh."""
+    import mpl_toolkits.mplot3d  # noqa: F401
+
+    W, D, H = box.width, box.depth, box.height
+    fig = _figure(7.0, 5.6)
+    ax = fig.add_subplot(projection="3d")
+    X, Y = np.meshgrid(hf.x, hf.y)
+    step = max(1, max(hf.x.size, hf.y.size) // 24)
+    ax.plot_wireframe(X[::step, ::step], Y[::step, ::step], hf.z[::step, ::step],
+                      color="0.6", linewidth=0.3)
+    for x0, x1, y0, y1 in ((0, W, 0, 0), (0, W, D, D), (0, 0, 0, D), (W, W, 0, D)):
+        ax.plot([x0, x1], [y0, y1], [0, 0], color="k", lw=0.8)
+        ax.plot([x0, x1], [y0, y1], [H, H], color="k", lw=0.4, ls=":")
+    for x, y in ((0, 0), (W, 0), (W, D), (0, D)):
+        ax.plot([x, x], [y, y], [0, H], color="k", lw=0.4, ls=":")
+    c = np.vstack([sensor_corners, sensor_corners[:1]])
+    ax.plot(c[:, 0], c[:, 1], c[:, 2], color="r", lw=2, label="sensor")
+    detected = 0
+    for pts, outcome in paths:
+        ok = outcome == 0
+        detected += ok
+        ax.plot(pts[:, 0], pts[:, 1], pts[:, 2], color="C2" if ok else "0.3",
+                lw=0.9 if ok else 0.6, alpha=0.9 if ok else 0.5)
+    ax.set_xlabel("x (mm)")
+    ax.set_ylabel("y (mm)")
+    ax.set_zlabel("z (mm)")
+    ax.set_zlim(0, H)
+    ax.set_title(f"{len(paths)} photon paths ({detected} detected, green)")
+    ax.legend(loc="upper left")
+    _save(fig, path)

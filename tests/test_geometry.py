@@ -276,3 +276,23 @@ def test_thin_wall_is_refused():
 
     with pytest.raises(CheckFailed, match="below min_wall"):
         check_min_wall(part.mesh, 1.0, "part")
+
+
+@pytest.mark.parametrize("face,center,expect", [
+    ("y1", [15.0, 4.0], 5.5),      # (x, z) on the wall y = D
+    ("window", [15.0, 12.0], None),
+])
+def test_sensor_floor_faces(face, center, expect):
+    design = design_from_dict({
+        "name": "floors", "box": {"width": W, "depth": D, "height": H},
+        "sensor": {"face": face, "center": center, "size": [3.0, 3.0]},
+        "source": {"kind": "parallel"}})
+    hf = Heightfield.flat(W, D, 6.0, N, N)
+    floors = sensor_floors(design, hf)
+    if expect is None:
+        assert floors == ()
+    else:
+        (x0, x1, y0, y1, z), = floors
+        assert (x0, x1, y0, y1) == (13.5, 16.5, D, D) and z == pytest.approx(expect)
+    # a surface that already covers the sensor is not ours to change
+    assert sensor_floors(design, Heightfield.flat(W, D, 3.0, N, N)) == ()

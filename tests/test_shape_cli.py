@@ -140,3 +140,11 @@ def test_prusa_slicer_slices_the_print_copy(shaped, tmp_path):
                          capture_output=True, text=True, timeout=300)
     assert res.returncode == 0, (res.stdout[-2000:], res.stderr[-2000:])
     assert gcode.stat().st_size > 0
+
+
+def test_out_that_is_a_file_exit_2(design_file, tmp_path, capsys):
+    save_surface(tmp_path / "s.npz", good_surface())
+    out = tmp_path / "taken"
+    out.write_text("x")
+    assert main(["shape", str(design_file), "--surface", str(tmp_path / "s.npz"), "--out", str(out)]) == 2
+    assert "not a folder" in capsys.readouterr().err

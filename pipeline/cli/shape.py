@@ -20,6 +20,12 @@ def run(args) -> int:
     from pipeline.geometry.stage import shape
     from pipeline.surface_io import load_surface
 
+    from pathlib import Path
+
+    from pipeline.errors import InputError
+
+    if Path(args.out).exists() and not Path(args.out).is_dir():
+        raise InputError(args.out, None, "--out exists and is not a folder")
     design = load_design(args.design)
     box = design.box
     hf = load_surface(args.surface, box.width, box.depth, box.height)

@@ -252,9 +252,12 @@ def trace_block(params, xs, ys, lx, ly, wx, wy, bwx, bwy, planes, cmin, cmax, bm
         while True:
             nseg += 1
             t_plane, s = _nearest_plane(width, depth, ox, oy, oz, dx, dy, dz)
-            # Reciprocal direction (inf on a zero component: error_model numpy).
-            adx = abs(1.0 / dx)
-            ady = abs(1.0 / dy)
+            # Reciprocal direction, once per segment: the walk multiplies
+            # (inf on a zero component, error_model numpy; guarded below).
+            idx = 1.0 / dx
+            idy = 1.0 / dy
+            adx = abs(idx)
+            ady = abs(idy)
             step_i = 1 if dx > 0.0 else -1
             step_j = 1 if dy > 0.0 else -1
 
@@ -266,8 +269,9 @@ def trace_block(params, xs, ys, lx, ly, wx, wy, bwx, bwy, planes, cmin, cmax, bm
             t1 = t_plane
             slab = True
             if dz != 0.0:
-                ta = (zlo - T_SLACK - oz) / dz
-                tb = (zhi + T_SLACK - oz) / dz
+                idz = 1.0 / dz
+                ta = (zlo - T_SLACK - oz) * idz
+                tb = (zhi + T_SLACK - oz) * idz
                 t0 = max(t0, min(ta, tb))
                 t1 = min(t1, max(ta, tb))
             elif oz < zlo - T_SLACK or oz > zhi + T_SLACK:
@@ -289,15 +293,15 @@ def trace_block(params, xs, ys, lx, ly, wx, wy, bwx, bwy, planes, cmin, cmax, bm
                 # Coarse 2-D DDA: tbx, tby are where the ray leaves the block
                 # column / row.
                 if dx > 0.0:
-                    tbx = (xs[min((bi + 1) * BLOCK_CELLS, nx1)] - ox) / dx
+                    tbx = (xs[min((bi + 1) * BLOCK_CELLS, nx1)] - ox) * idx
                 elif dx < 0.0:
-                    tbx = (xs[bi * BLOCK_CELLS] - ox) / dx
+                    tbx = (xs[bi * BLOCK_CELLS] - ox) * idx
                 else:
                     tbx = INF
                 if dy > 0.0:
-                    tby = (ys[min((bj + 1) * BLOCK_CELLS, ny1)] - oy) / dy
+                    tby = (ys[min((bj + 1) * BLOCK_CELLS, ny1)] - oy) * idy
                 elif dy < 0.0:
-                    tby = (ys[bj * BLOCK_CELLS] - oy) / dy
+                    tby = (ys[bj * BLOCK_CELLS] - oy) * idy
                 else:
                     tby = INF
                 tc = t0
@@ -329,15 +333,15 @@ def trace_block(params, xs, ys, lx, ly, wx, wy, bwx, bwy, planes, cmin, cmax, bm
                             j = min(max(j, j_lo), j_hi)
                         # Fine DDA over the block's cells during [tc, tn].
                         if dx > 0.0:
-                            tx = (xs[i + 1] - ox) / dx
+                            tx = (xs[i + 1] - ox) * idx
                         elif dx < 0.0:
-                            tx = (xs[i] - ox) / dx
+                            tx = (xs[i] - ox) * idx
                         else:
                             tx = INF
                         if dy > 0.0:
-                            ty = (ys[j + 1] - oy) / dy
+                            ty = (ys[j + 1] - oy) * idy
                         elif dy < 0.0:
-                            ty = (ys[j] - oy) / dy
+                            ty = (ys[j] - oy) * idy
                         else:
                             ty = INF
                         fc = tc

@@ -24,7 +24,7 @@ modes = 4
 population = {population}
 generations = {generations}
 photons = {photons}
-batches = 4
+batches = 5
 retrace_photons = 4000
 seed = {seed}
 """
@@ -33,7 +33,7 @@ seed = {seed}
 def tiny_design(tmp_path: Path, *, kind: str = "parallel", face: str = "window",
                 population: int = 12, generations: int = 3, photons: int = 200,
                 seed: int = 1, name: str = "tiny.toml") -> Path:
-    """Write a tiny design (16 x 16 grid, 49 genes) and return its path."""
+    """Write a tiny design (16 x 16 grid, 49 genes, M = 5 batches) and return its path."""
     if face == "window":
         height, cu, cv = 50.0, 50.0, 40.0
     else:

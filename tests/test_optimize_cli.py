@@ -35,7 +35,7 @@ def test_progress_bar_and_summary_line(tmp_path, capsys):
     (["--population", "0"], "--population: must be >= 2"),
     (["--generations", "-1"], "--generations: must be >= 0"),
     (["--photons", "0"], "--photons: must be >= 1"),
-    (["--photons", "101"], "--photons"),  # does not split into 4 batches
+    (["--photons", "101"], "--photons"),  # does not split into 5 batches
     (["--workers", "0"], "--workers: must be >= 1"),
     (["--scheduler", "localhost"], "--scheduler"),
     (["--resume"], "no checkpoint"),

@@ -19,6 +19,9 @@ def add_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--photons", type=int, metavar="N", help="override [ga] photons per evaluation")
     p.add_argument("--seed", type=int, metavar="S", help="override [ga] seed")
     p.add_argument("--optimizer", choices=("ga", "cmaes"), help="override [ga] optimizer")
+    p.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE", dest="assign",
+                   help="override any [surface] or [ga] setting, e.g. --set surface.basis=legendre "
+                        "--set ga.elite_pool=false (TOML values; repeatable)")
     p.add_argument("--resume", action="store_true", help="continue from DIR/checkpoint.npz")
     p.add_argument("--workers", type=int, default=1, metavar="N",
                    help="local processes for the evaluation (default 1: this process, all cores)")
@@ -32,9 +35,10 @@ def run(args) -> int:
 
     from pipeline.design import load_design
     from pipeline.errors import InputError
-    from pipeline.ga.settings import override
+    from pipeline.ga.settings import override, override_sections
 
     design = load_design(args.design)
+    design = override_sections(design, args.assign)
     design = design.replace(ga=override(
         design.ga, source=args.design, generations=args.generations, population=args.population,
         photons=args.photons, seed=args.seed, optimizer=args.optimizer))

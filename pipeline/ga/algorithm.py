@@ -7,7 +7,13 @@ test, and breeds the next population:
 1. rank (sign test, `sign_test.rank`), best first;
 2. survival: truncation to the top fraction (`selection.truncation`);
 3. elitism: the best `elites` are copied unchanged -- and evaluated again
-   with the next generation's photons, so a lucky draw does not stay on top;
+   with the next generation's photons, so a lucky draw does not stay on top.
+   With ``elite_pool`` (the default) an elite keeps its samples: its
+   fitness is the mean over every generation it has been evaluated in, so it
+   sharpens with age, and a child takes an elite's place only when it beats
+   the weakest elite in the one-sided sign test over this generation's M
+   paired batches (p < ``displace_alpha``).  Without it (the paper) the
+   elites are simply the top of this generation's ranking;
 4. mating: survivors choose partners with probability proportional to
    fitness (`mating.fitness_proportional_pairs`);
 5. recombination: Toledo blend crossover (`crossover.toledo_crossover`);
@@ -67,6 +73,11 @@ class GeneticAlgorithm:
         self.evaluations = 0
         self.best_genes = self.genes[0].copy()
         self.best_fitness = float("nan")
+        # The first `elite_count` rows of `genes` are carried elites: their
+        # summed per-generation fitness and how many generations it pools.
+        self.elite_count = 0
+        self.elite_sum = np.zeros(0)
+        self.elite_n = np.zeros(0, dtype=np.int64)
 
     # ---- ask / tell ---------------------------------------------------------
 
@@ -74,8 +85,11 @@ class GeneticAlgorithm:
         """Genes ``(P, G)`` of the population to evaluate next (a copy)."""
         return self.genes.copy()
 
-    def tell(self, samples: np.ndarray) -> GenerationRecord:
-        """Rank the asked population by its fitness samples ``(P, M)`` and breed the next."""
+    def tell(self, samples: np.ndarray, reevaluate=None) -> GenerationRecord:
+        """Rank the asked population by its fitness samples ``(P, M)`` and breed the next.
+
+        ``reevaluate`` is accepted for interface symmetry with `CMAES` and unused.
+        """
         samples = np.asarray(samples, dtype=np.float64)
         P = self.genes.shape[0]
         if samples.ndim != 2 or samples.shape[0] != P:
@@ -84,12 +98,54 @@ class GeneticAlgorithm:
         order = sign_test.rank(samples)
         self.generation += 1
         self.evaluations += P
-        self.best_genes = self.genes[order[0]].copy()
-        self.best_fitness = float(fitness[order[0]])
+        if self.settings.elite_pool and self.settings.elites > 0:
+            elites, pooled_sum, pooled_n = self._pooled_elites(samples, fitness, order)
+            pooled = pooled_sum / pooled_n
+            best = int(np.argmax(pooled))
+            self.best_genes = self.genes[elites[best]].copy()
+            self.best_fitness = float(pooled[best])
+        else:
+            elites = order[:self.settings.elites]
+            pooled_sum, pooled_n = fitness[elites], np.ones(elites.size, dtype=np.int64)
+            self.best_genes = self.genes[order[0]].copy()
+            self.best_fitness = float(fitness[order[0]])
         record = GenerationRecord(self.generation, self.best_fitness, float(fitness.mean()),
                                   float(fitness.std()), self.evaluations)
-        self.genes = self._breed(order, fitness)
+        self.genes = self._breed(order, fitness, elites)
+        self.elite_count = int(elites.size)
+        self.elite_sum = np.asarray(pooled_sum, dtype=np.float64)
+        self.elite_n = np.asarray(pooled_n, dtype=np.int64)
         return record
+
+    def _pooled_elites(self, samples, fitness, order):
+        """Next elites (population indices) with their pooled fitness sums and counts.
+
+        The carried elites (rows ``0 .. elite_count-1``) add this generation's
+        fitness to their pool.  Children, best first by the sign-test rank,
+        fill free elite places, then each may displace the elite of lowest
+        pooled fitness if it beats it significantly (`sign_test.sign_p_greater`
+        over this generation's paired batches, p < ``displace_alpha``).
+        """
+        E, k = self.settings.elites, self.elite_count
+        idx = list(range(k))
+        total = list(self.elite_sum + fitness[:k])
+        count = list(self.elite_n + 1)
+        for c in order:
+            c = int(c)
+            if c < k:
+                continue
+            if len(idx) >= E:
+                if E == 0:
+                    break
+                weakest = int(np.argmin(np.array(total) / np.array(count)))
+                w = idx[weakest]
+                if sign_test.sign_p_greater(samples[c], samples[w]) >= self.settings.displace_alpha:
+                    continue
+                del idx[weakest], total[weakest], count[weakest]
+            idx.append(c)
+            total.append(float(fitness[c]))
+            count.append(1)
+        return np.array(idx, dtype=np.intp), np.array(total), np.array(count, dtype=np.int64)
 
     def stop(self) -> bool:
         return self.generation >= self.settings.generations
@@ -98,11 +154,11 @@ class GeneticAlgorithm:
         """(genes, fitness) of the best individual of the last generation told."""
         return self.best_genes.copy(), self.best_fitness
 
-    def _breed(self, order: np.ndarray, fitness: np.ndarray) -> np.ndarray:
+    def _breed(self, order: np.ndarray, fitness: np.ndarray, elite_idx: np.ndarray) -> np.ndarray:
         s = self.settings
         P = self.genes.shape[0]
         survivors = selection.truncation(order, s.survival)
-        elites = self.genes[order[:s.elites]]
+        elites = self.genes[elite_idx[:s.elites]]
         n_children = P - elites.shape[0]
         pairs = mating.fitness_proportional_pairs(fitness[survivors], (n_children + 1) // 2, self.rng)
         parents = self.genes[survivors]
@@ -116,7 +172,8 @@ class GeneticAlgorithm:
     def state(self) -> tuple[dict[str, np.ndarray], dict]:
         """(arrays, JSON-able meta) from which `restore` rebuilds this exact loop."""
         arrays = {"genes": self.genes, "best_genes": self.best_genes,
-                  "mutation_size": self.mutation_size}
+                  "mutation_size": self.mutation_size, "elite_sum": self.elite_sum,
+                  "elite_n": self.elite_n}
         meta = {"generation": self.generation, "evaluations": self.evaluations,
                 "best_fitness": self.best_fitness, "rng": self.rng.bit_generator.state}
         return arrays, meta
@@ -130,4 +187,7 @@ class GeneticAlgorithm:
         ga.evaluations = int(meta["evaluations"])
         ga.best_genes = np.array(arrays["best_genes"], dtype=np.float64)
         ga.best_fitness = float(meta["best_fitness"])
+        ga.elite_sum = np.array(arrays["elite_sum"], dtype=np.float64)
+        ga.elite_n = np.array(arrays["elite_n"], dtype=np.int64)
+        ga.elite_count = int(ga.elite_sum.size)
         return ga

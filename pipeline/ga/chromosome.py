@@ -93,3 +93,75 @@ class FourierChromosome:
             spec[..., (-self._herm_r) % self.ny, self._herm_c] = np.conj(
                 spec[..., self._herm_r, self._herm_c])
         return np.fft.irfft2(spec, s=(self.ny, self.nx), norm="forward")
+
+
+class LegendreChromosome:
+    """Encode/decode heightfields as tensor-product Legendre polynomials (an option).
+
+    ``z(x, y) = sum_{i, j < K} g_ij P_i(u) P_j(v)`` with ``u, v`` the grid
+    mapped onto [-1, 1] (the walls at -1 and 1).  Each basis function is 1 at
+    the corner ``u = v = 1``, so a gene is an amplitude in mm, like the FFT's.
+    Unlike the periodic FFT, a quadratic surface -- the paraboloid that
+    focuses a parallel beam -- is represented exactly from ``K = 3``, with no
+    kink at the walls.  ``decode`` is a matrix product; ``encode`` is the
+    least-squares projection onto the basis (exact for surfaces in its span).
+    Genes are ordered by level ``max(i, j)`` (then ``i + j``), low first, so
+    the one-point crossover swaps the higher-order detail.
+
+    Parameters
+    ----------
+    nx, ny : int
+        Grid nodes along x and y.
+    modes : int
+        K >= 1: polynomial degrees ``0 .. K-1`` along each axis, ``K^2`` genes.
+    """
+
+    def __init__(self, nx: int, ny: int, modes: int):
+        from numpy.polynomial import legendre
+
+        self.nx, self.ny, self.modes = int(nx), int(ny), int(modes)
+        if self.modes < 1:
+            raise ValueError(f"expected modes >= 1 for the Legendre basis, got {modes}")
+        K = self.modes
+        idx = sorted(((i, j) for i in range(K) for j in range(K)),
+                     key=lambda ij: (max(ij), sum(ij), ij[1], ij[0]))
+        self.degrees = np.array(idx, dtype=np.intp)          # (G, 2): (degree in x, degree in y)
+        px = legendre.legvander(np.linspace(-1.0, 1.0, self.nx), K - 1)   # (nx, K)
+        py = legendre.legvander(np.linspace(-1.0, 1.0, self.ny), K - 1)   # (ny, K)
+        # basis[g] = P_j(v) P_i(u) on the (ny, nx) grid
+        self.basis = np.einsum("yg,xg->gyx", py[:, self.degrees[:, 1]], px[:, self.degrees[:, 0]])
+        self._pinv = np.linalg.pinv(self.basis.reshape(self.size, -1).T)   # (G, ny*nx)
+
+    @property
+    def levels(self) -> np.ndarray:
+        """Each gene's level ``max(i, j)``, ``(G,)`` int (non-decreasing)."""
+        return self.degrees.max(axis=1)
+
+    @property
+    def size(self) -> int:
+        return int(self.degrees.shape[0])
+
+    def encode(self, z: np.ndarray) -> np.ndarray:
+        """Least-squares genes of ``(ny, nx)`` or ``(P, ny, nx)`` -> ``(G,)`` / ``(P, G)``."""
+        z = np.asarray(z, dtype=np.float64)
+        if z.shape[-2:] != (self.ny, self.nx):
+            raise ValueError(f"expected z of shape (..., {self.ny}, {self.nx}), got {z.shape}")
+        flat = z.reshape(z.shape[:-2] + (-1,))
+        return flat @ self._pinv.T
+
+    def decode(self, genes: np.ndarray) -> np.ndarray:
+        """Grid ``(ny, nx)`` of genes ``(G,)``, or ``(P, ny, nx)`` of ``(P, G)``."""
+        genes = np.asarray(genes, dtype=np.float64)
+        if genes.shape[-1] != self.size:
+            raise ValueError(f"expected genes of shape (..., {self.size}), got {genes.shape}")
+        return np.tensordot(genes, self.basis, axes=([-1], [0]))
+
+
+BASES = ("fft", "legendre")
+
+
+def make_chromosome(surface):
+    """The chromosome of a design's ``[surface]`` section (`basis`, `nx`, `ny`, `modes`)."""
+    if surface.basis == "legendre":
+        return LegendreChromosome(surface.nx, surface.ny, surface.modes)
+    return FourierChromosome(surface.nx, surface.ny, surface.modes)

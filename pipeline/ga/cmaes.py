@@ -6,6 +6,15 @@ best individual (sign test) is CMA-ES's start ``x0``, with step size
 minimising ``-fitness`` (the mean over the M batches, common random numbers
 within a generation).
 
+Noise (``cma_noise``, default on): pycma's `cma.NoiseHandler` (UH-CMA-ES,
+Hansen et al. 2009).  After each tell a few individuals (``2 + P/20``, chosen
+by the handler) are re-evaluated on fresh photons (an independent seed per
+generation, `run.reevaluation_seed`); when the two rankings disagree more
+than noise-free ranks would, sigma is multiplied by the handler's factor, so
+the search does not shrink onto noise.  The re-evaluations are traced as one
+batch (the handler's own loop would trace one individual per call) and count
+as evaluations.
+
 pycma draws from numpy's global random state, which it seeds from its
 ``seed`` option; a checkpoint therefore stores the start and every fitness
 told, and `restore` replays the asks and tells (cheap next to tracing), which
@@ -49,6 +58,8 @@ class CMAES:
         self._asked = None
         self._initial_samples = None
         self._told: list[np.ndarray] = []
+        self._reevals: list[np.ndarray] = []   # noise re-evaluations, per generation
+        self.noise = None
 
     def _start(self, x0: np.ndarray) -> None:
         import cma
@@ -56,6 +67,26 @@ class CMAES:
         opts = {"popsize": self.initial.shape[0], "seed": self.seed, "verbose": -9,
                 "maxiter": np.inf, "tolfun": 0, "tolfunhist": 0, "tolx": 0, "tolstagnation": np.inf}
         self.es = cma.CMAEvolutionStrategy(x0, self.sigma0, opts)
+        if getattr(self.settings, "cma_noise", False):
+            self.noise = cma.NoiseHandler(self.es.N, maxevals=[1, 1, 1], epsilon=0, parallel=True)
+
+    def _treat_noise(self, asked: np.ndarray, fit: np.ndarray, reevaluate) -> np.ndarray:
+        """One NoiseHandler step (its ``__call__`` with the re-evaluations batched).
+
+        Returns the re-evaluated fitness (to store for replay); scales sigma.
+        """
+        nh = self.noise
+        nh.evaluations_just_done = 0
+        idx = np.asarray(nh.indices(list(fit)), dtype=np.intp)
+        values = np.asarray(reevaluate(asked[idx]), dtype=np.float64) if idx.size else np.zeros(0)
+        nh.fit, nh.fitre, nh.idx = list(fit), list(fit), idx
+        for i, v in zip(idx, values):
+            nh.fitre[i] = -float(v)
+        nh.evaluations_just_done = int(idx.size)
+        if idx.size:
+            nh.update_measure()
+            self.es.sigma *= nh.treat()
+        return values
 
     def ask(self) -> np.ndarray:
         if self.es is None:
@@ -64,7 +95,12 @@ class CMAES:
             self._asked = np.array(self.es.ask(), dtype=np.float64)
         return self._asked.copy()
 
-    def tell(self, samples: np.ndarray) -> GenerationRecord:
+    def tell(self, samples: np.ndarray, reevaluate=None) -> GenerationRecord:
+        """Tell the asked population's samples ``(P, M)``.
+
+        ``reevaluate(genes (n, G)) -> (n,)`` fitness on fresh photons is needed
+        with ``cma_noise`` (from generation 1 on).
+        """
         samples = np.asarray(samples, dtype=np.float64)
         if self._asked is None or samples.ndim != 2 or samples.shape[0] != self._asked.shape[0]:
             raise ValueError(f"expected samples of shape (P, M) for the asked population, got {samples.shape}")
@@ -80,6 +116,12 @@ class CMAES:
         else:
             self.es.tell(list(self._asked), list(-fitness))
             self._told.append(fitness.copy())
+            if self.noise is not None:
+                if reevaluate is None:
+                    raise ValueError("cma_noise needs a reevaluate function")
+                values = self._treat_noise(self._asked, -fitness, reevaluate)
+                self._reevals.append(values)
+                self.evaluations += values.size
         self._asked = None
         return GenerationRecord(self.generation, self.best_fitness, float(fitness.mean()),
                                 float(fitness.std()), self.evaluations)
@@ -95,7 +137,9 @@ class CMAES:
         arrays = {"initial": self.initial, "best_genes": self.best_genes,
                   "initial_samples": (self._initial_samples if self._initial_samples is not None
                                       else np.zeros((0, 0))),
-                  "told": np.array(self._told).reshape(len(self._told), P)}
+                  "told": np.array(self._told).reshape(len(self._told), P),
+                  "reevals": (np.concatenate(self._reevals) if self._reevals else np.zeros(0)),
+                  "reeval_counts": np.array([v.size for v in self._reevals], dtype=np.int64)}
         meta = {"generation": self.generation, "evaluations": self.evaluations,
                 "best_fitness": self.best_fitness, "sigma0": self.sigma0, "seed": self.seed}
         return arrays, meta
@@ -106,10 +150,16 @@ class CMAES:
         if arrays["initial_samples"].size:
             opt.ask()
             opt.tell(arrays["initial_samples"])
-            for fitness in arrays["told"]:
+            counts = arrays.get("reeval_counts", np.zeros(0, dtype=np.int64))
+            ends = np.cumsum(counts)
+            for g, fitness in enumerate(arrays["told"]):
                 opt._asked = np.array(opt.es.ask(), dtype=np.float64)
                 opt.es.tell(list(opt._asked), list(-fitness))
                 opt._told.append(np.array(fitness, dtype=np.float64))
+                if opt.noise is not None:
+                    stored = np.array(arrays["reevals"][ends[g] - counts[g]:ends[g]], dtype=np.float64)
+                    opt._reevals.append(opt._treat_noise(opt._asked, -np.asarray(fitness),
+                                                         lambda genes, v=stored: v))
                 opt._asked = None
         opt.generation = int(meta["generation"])
         opt.evaluations = int(meta["evaluations"])

@@ -32,8 +32,9 @@ from pipeline.errors import InputError
 from pipeline.ga import checkpoint, history
 from pipeline.ga.algorithm import GenerationRecord, GeneticAlgorithm
 from pipeline.ga.bounds import clip_heights, height_floor
-from pipeline.ga.chromosome import FourierChromosome
-from pipeline.ga.population import sphere_radii, sphere_sections
+from pipeline.ga.chromosome import FourierChromosome, LegendreChromosome, make_chromosome
+from pipeline.ga.population import (focused_radii, focused_sections, sphere_radii,
+                                   sphere_sections)
 from pipeline.surface_io import Heightfield, save_surface
 
 log = logging.getLogger(__name__)
@@ -48,6 +49,11 @@ def photon_seed(seed: int, generation: int) -> int:
     return _seed(seed, 1, generation)
 
 
+def reevaluation_seed(seed: int, generation: int) -> int:
+    """The photon seed of CMA-ES's noise re-evaluations in `generation`."""
+    return _seed(seed, 4, generation)
+
+
 def retrace_seed(seed: int) -> int:
     """The independent seed of the final re-trace."""
     return _seed(seed, 2)
@@ -60,7 +66,7 @@ class Problem:
     design: object
     x: np.ndarray
     y: np.ndarray
-    chromosome: FourierChromosome
+    chromosome: FourierChromosome | LegendreChromosome
     floor: np.ndarray
 
     @classmethod
@@ -68,16 +74,21 @@ class Problem:
         s = design.surface
         x = np.linspace(0.0, design.box.width, s.nx)
         y = np.linspace(0.0, design.box.depth, s.ny)
-        return cls(design, x, y, FourierChromosome(s.nx, s.ny, s.modes), height_floor(design, x, y))
+        return cls(design, x, y, make_chromosome(s), height_floor(design, x, y))
 
     def heights(self, genes: np.ndarray) -> np.ndarray:
         """Valid heightfields ``(P, ny, nx)`` (or ``(ny, nx)``) of genes ``(P, G)`` (or ``(G,)``)."""
         return clip_heights(self.chromosome.decode(genes), self.floor, self.design.box.height)
 
     def initial_genes(self, population: int) -> np.ndarray:
-        """Chromosomes of the spherical sections centred on the detector, ``(P, G)``."""
-        radii = sphere_radii(self.design, population)
-        return self.chromosome.encode(sphere_sections(self.design, self.x, self.y, radii, self.floor))
+        """Chromosomes of the initial spherical sections (`[ga] initial`), ``(P, G)``."""
+        if self.design.ga.initial == "focused":
+            radii = focused_radii(self.design, population)
+            z = focused_sections(self.design, self.x, self.y, radii, self.floor)
+        else:
+            radii = sphere_radii(self.design, population)
+            z = sphere_sections(self.design, self.x, self.y, radii, self.floor)
+        return self.chromosome.encode(z)
 
 
 @dataclass(frozen=True)
@@ -204,7 +215,12 @@ def optimize(design, out_dir: str | Path, *, resume: bool = False, workers: int 
         while not opt.stop():
             genes = opt.ask()
             samples = evaluator.samples(problem.heights(genes), photon_seed(ga.seed, opt.generation + 1))
-            record = opt.tell(samples)
+            reseed = reevaluation_seed(ga.seed, opt.generation + 1)
+
+            def reevaluate(genes_, reseed=reseed):
+                return evaluator.samples(problem.heights(np.asarray(genes_)), reseed).mean(axis=1)
+
+            record = opt.tell(samples, reevaluate=reevaluate)
             seconds = elapsed0 + time.perf_counter() - t0
             history.append(hist_path, record, seconds)
             arrays, opt_meta = opt.state()

@@ -11,20 +11,30 @@ import dataclasses
 from dataclasses import dataclass
 
 from pipeline.errors import InputError
-from pipeline.schema import at_least, in_range, one_of, positive, setting
+from pipeline.schema import at_least, in_range, one_of, parse_section, positive, setting
 
 
 @dataclass(frozen=True)
 class SurfaceSettings:
     nx: int = setting(64, at_least(2), "grid nodes along x (the optimiser's default grid)")
     ny: int = setting(64, at_least(2), "grid nodes along y")
-    modes: int = setting(8, at_least(0), "chromosome: keep the lowest K x K Fourier modes "
-                         "(|ky| < K, kx < K); 0 keeps every mode of the grid (the paper)")
+    basis: str = setting("fft", one_of("fft", "legendre"),
+                         "chromosome: fft (the paper's 2-D real FFT of the grid) or legendre "
+                         "(tensor-product Legendre polynomials: quadratics exact, no kink at the walls)")
+    modes: int = setting(8, at_least(0), "fft: keep the lowest K x K Fourier modes "
+                         "(|ky| < K, kx < K), 0 keeps every mode of the grid (the paper); "
+                         "legendre: degrees 0..K-1 per axis, K^2 genes (K >= 1)")
     floor: float = setting(0.02, in_range(0.0, 1.0, open_lo=True),
                            "lowest allowed height, as a fraction of the box height")
 
     @staticmethod
     def validate_against(s: "SurfaceSettings", design) -> tuple[str, str] | None:
+        if s.basis == "legendre":
+            if s.modes < 1:
+                return "modes", "the legendre basis needs modes >= 1 (degrees 0..modes-1)"
+            if s.modes > min(s.nx, s.ny):
+                return "modes", f"modes = {s.modes} exceeds the grid ({s.nx} x {s.ny} nodes)"
+            return None
         if s.modes and 2 * s.modes - 1 > s.ny:
             return "modes", f"2*modes-1 = {2 * s.modes - 1} exceeds ny = {s.ny}"
         if s.modes and s.modes > s.nx // 2 + 1:
@@ -43,7 +53,16 @@ class GASettings:
                            "(the photons are split into M equal groups)")
     survival: float = setting(0.3, in_range(0.0, 1.0, open_lo=True),
                               "fraction of the population kept by truncation (the mating pool)")
+    initial: str = setting("spheres", one_of("spheres", "focused"),
+                           "initial population: spheres centred on the detector (the paper) or "
+                           "focused: spheres whose paraxial focus (R/2 below the vertex) is the detector")
     elites: int = setting(2, at_least(0), "best individuals copied unchanged (and re-evaluated)")
+    elite_pool: bool = setting(True, None, "elites keep their fitness samples: re-evaluated every "
+                               "generation on its photons and pooled, so the estimate sharpens "
+                               "(false: re-ranked on one generation's photons, the paper)")
+    displace_alpha: float = setting(0.05, in_range(0.0, 1.0, open_lo=True),
+                                    "with elite_pool: a child displaces the weakest elite only when "
+                                    "the one-sided sign test over the M paired batches gives p < alpha")
     mutation_rate: float = setting(0.05, in_range(0.0, 1.0), "probability that a gene mutates")
     mutation_size: float = setting(0.02, positive, "largest mutation of a gene, as a fraction "
                                    "of the box height (genes are Fourier amplitudes in mm)")
@@ -52,6 +71,9 @@ class GASettings:
     retrace_photons: int = setting(200_000, at_least(1),
                                    "fresh photons for the final re-trace of the best")
     sigma: float = setting(0.05, positive, "cmaes: initial step size, fraction of the box height")
+    cma_noise: bool = setting(True, None, "cmaes: pycma's NoiseHandler (UH-CMA-ES): re-evaluate a few "
+                              "individuals on fresh photons each generation, raise sigma when the ranks "
+                              "are noise")
 
     @staticmethod
     def validate_against(s: "GASettings", design) -> tuple[str, str] | None:
@@ -59,6 +81,9 @@ class GASettings:
             return "photons", f"{s.photons} photons do not split into batches = {s.batches} equal groups"
         if s.elites >= s.population:
             return "elites", f"must be < population ({s.population}), got {s.elites}"
+        if s.elite_pool and s.elites and 0.5 ** s.batches >= s.displace_alpha:
+            return "batches", (f"the sign test over {s.batches} batches cannot reach p < displace_alpha = "
+                               f"{s.displace_alpha} (the smallest p is 2^-{s.batches}): raise batches")
         return None
 
 
@@ -85,3 +110,40 @@ def override(settings: GASettings, source: str = "command line", **values) -> GA
     if problem:
         raise InputError(source, f"--{problem[0]}", problem[1])
     return out
+
+
+SECTIONS = {"surface": SurfaceSettings, "ga": GASettings}
+
+
+def override_sections(design, assignments: list[str], source: str = "--set"):
+    """`design` with ``section.key=value`` assignments (``--set``) applied to `[surface]` / `[ga]`.
+
+    Values are TOML (``ga.elite_pool=false``, ``surface.basis="legendre"``;
+    a bare word is taken as a string) and are checked exactly like the file.
+
+    Raises
+    ------
+    InputError
+        Naming ``--set`` and the problem.
+    """
+    import tomllib
+
+    tables = {name: dataclasses.asdict(getattr(design, name)) for name in SECTIONS}
+    for item in assignments or ():
+        key, eq, raw = item.partition("=")
+        section, dot, name = key.strip().partition(".")
+        if not eq or not dot or section not in SECTIONS:
+            raise InputError(source, None, f"expected surface.KEY=VALUE or ga.KEY=VALUE, got {item!r}")
+        try:
+            value = tomllib.loads(f"v = {raw.strip()}")["v"]
+        except tomllib.TOMLDecodeError:
+            value = raw.strip()
+        tables[section][name] = value
+    changes = {}
+    for section, cls in SECTIONS.items():
+        values = parse_section(tables[section], cls, source, section)   # DesignError names the key
+        problem = cls.validate_against(values, design)
+        if problem:
+            raise InputError(source, f"{section}.{problem[0]}", problem[1])
+        changes[section] = values
+    return design.replace(**changes)

@@ -35,6 +35,21 @@ def sign_p_value(a: np.ndarray, b: np.ndarray) -> float:
     return min(1.0, 2.0 * tail)
 
 
+def sign_p_greater(a: np.ndarray, b: np.ndarray) -> float:
+    """One-sided exact p-value of the sign test for "a is better than b" (ties dropped).
+
+    ``P(K >= k)`` for ``K ~ Binomial(n, 1/2)``, with k the batches where a > b
+    among the n non-tied ones; 1 when every pair ties.  With M = 10 batches
+    and no ties, p < 0.05 needs a > b in at least 9 of them.
+    """
+    d = np.sign(np.asarray(a, dtype=np.float64) - np.asarray(b, dtype=np.float64))
+    n = int(np.count_nonzero(d))
+    if n == 0:
+        return 1.0
+    k = int(np.sum(d > 0))
+    return sum(math.comb(n, i) for i in range(k, n + 1)) / 2.0 ** n
+
+
 def rank(samples: np.ndarray) -> np.ndarray:
     """Indices of a population, best first, by the sign test over paired samples.
 

@@ -115,21 +115,3 @@ def sample_photons(params, key, first, n):
         origins[i, 0], origins[i, 1], origins[i, 2] = ox, oy, oz
         dirs[i, 0], dirs[i, 1], dirs[i, 2] = dx, dy, dz
     return origins, dirs
-
-
-@njit(cache=True)
-def uniforms(key, photons, draw):
-    """uniform(key, photon, draw) for an array of photon ids (and one draw index)."""
-    out = np.empty(photons.size)
-    for i in range(photons.size):
-        out[i] = uniform(key, photons[i], draw)
-    return out
-
-
-@njit(cache=True)
-def uniforms_per_draw(key, photons, draws):
-    """uniform(key, photons[i], draws[i]) elementwise."""
-    out = np.empty(photons.size)
-    for i in range(photons.size):
-        out[i] = uniform(key, photons[i], draws[i])
-    return out

@@ -11,11 +11,13 @@ with (u, v) the cell-local coordinates in [0, 1].  Each triangle is stored
 as its plane ``z = a x + b y + c``, so a ray/triangle test is one division
 and a half-plane test; it is exact for the triangulated surface.
 
-A ray only visits the cells its xy-projection crosses (2-D DDA over the
-rectilinear grid), and only during the part of the ray that lies inside the
-heightfield's z-slab ``[min z, max z]``; within a cell the triangles are
-tested only when the ray's z-range in the cell overlaps the cell's.  The
-window and the four walls are analytic planes.  Photons are independent
+A ray only visits the cells its xy-projection crosses, and only during the
+part of the ray inside the heightfield's z-slab ``[min z, max z]``: a 2-D
+DDA walks 8 x 8-cell blocks, skipping those whose height range the ray's
+z-range misses, and inside a block a second DDA walks the cells, testing
+triangles only where the ray's z-range meets the cell's.  The window and the
+four walls are analytic planes.  The per-surface arrays come from
+`pipeline.trace.grid`.  Photons are independent
 (numba ``prange``); each draws from the counter-based stream of
 `pipeline.trace.sources`, so results do not depend on the thread count.
 """
@@ -28,6 +30,9 @@ import numpy as np
 from numba import njit, prange
 
 from pipeline.surface_io import Heightfield
+from pipeline.trace.grid import (
+    BLOCK_CELLS, block_bounds, grid_arrays, heightfield_planes, prepare,
+)
 from pipeline.trace.result import TraceResult, outcome_counts
 from pipeline.trace.scene import (
     P_DEPTH, P_FACE, P_HEIGHT, P_MAXREF, P_R_REFLECTOR, P_R_WALLS, P_R_WINDOW, P_SOURCE,
@@ -48,105 +53,6 @@ T_SLACK = 1e-9
 #: How far above the wall height a wall hit still counts as inside the box.
 WALL_TOP_SLACK = 1e-6
 INF = np.inf
-
-
-def heightfield_planes(x: np.ndarray, y: np.ndarray, z: np.ndarray):
-    """Per-cell triangle planes and z-ranges of a heightfield.
-
-    Parameters
-    ----------
-    x : (nx,) float, mm
-    y : (ny,) float, mm
-    z : (..., ny, nx) float, mm
-
-    Returns
-    -------
-    planes : (..., ny-1, nx-1, 2, 4) float64
-        (a, b, c, 1 / sqrt(a^2 + b^2 + 1)) of ``z = a x + b y + c`` for
-        triangles 0 and 1 of each cell; the last entry normalises the
-        downward normal (a, b, -1).
-    cell_min, cell_max : (..., ny-1, nx-1) float64
-    """
-    x = np.asarray(x, dtype=np.float64)
-    y = np.asarray(y, dtype=np.float64)
-    z = np.asarray(z, dtype=np.float64)
-    z00 = z[..., :-1, :-1]
-    z10 = z[..., :-1, 1:]   # x + 1
-    z01 = z[..., 1:, :-1]   # y + 1
-    z11 = z[..., 1:, 1:]
-    hx = np.diff(x)[None, :]
-    hy = np.diff(y)[:, None]
-    xi = x[:-1][None, :]
-    yj = y[:-1][:, None]
-    planes = np.empty(z00.shape + (2, 4))
-    for k, (a, b) in enumerate((((z10 - z00) / hx, (z11 - z10) / hy),
-                                ((z11 - z01) / hx, (z01 - z00) / hy))):
-        planes[..., k, 0] = a
-        planes[..., k, 1] = b
-        planes[..., k, 2] = z00 - a * xi - b * yj
-        planes[..., k, 3] = 1.0 / np.sqrt(a * a + b * b + 1.0)
-    corners = np.stack([z00, z10, z01, z11])
-    return (np.ascontiguousarray(planes), np.ascontiguousarray(corners.min(axis=0)),
-            np.ascontiguousarray(corners.max(axis=0)))
-
-
-#: Cells per side of the coarse blocks the search skips over.
-BLOCK_CELLS = 8
-
-
-def block_bounds(cell_min: np.ndarray, cell_max: np.ndarray):
-    """Min and max height of each BLOCK_CELLS x BLOCK_CELLS block of cells.
-
-    Parameters
-    ----------
-    cell_min, cell_max : (..., ny-1, nx-1)
-
-    Returns
-    -------
-    block_min, block_max : (..., nby, nbx) with nbx = ceil((nx-1) / BLOCK_CELLS)
-    """
-    starts_y = np.arange(0, cell_min.shape[-2], BLOCK_CELLS)
-    starts_x = np.arange(0, cell_min.shape[-1], BLOCK_CELLS)
-    bmin = np.minimum.reduceat(np.minimum.reduceat(cell_min, starts_y, axis=-2), starts_x, axis=-1)
-    bmax = np.maximum.reduceat(np.maximum.reduceat(cell_max, starts_y, axis=-2), starts_x, axis=-1)
-    return np.ascontiguousarray(bmin), np.ascontiguousarray(bmax)
-
-
-def block_widths(nodes: np.ndarray) -> np.ndarray:
-    """Width (mm) of each coarse block along one axis."""
-    edges = np.append(np.arange(0, nodes.size - 1, BLOCK_CELLS), nodes.size - 1)
-    return np.ascontiguousarray(np.diff(nodes[edges]))
-
-
-def cell_lookup(nodes: np.ndarray) -> np.ndarray:
-    """A bucket table that finds a point's interval without a binary search.
-
-    Bucket b covers ``[nodes[0] + b * w, nodes[0] + (b + 1) * w)`` with
-    ``w = span / (4 * intervals)``; it stores the interval holding the bucket's
-    start, so `_locate` steps forward at most a few intervals (exactly zero or
-    one on a uniform grid).  Binary search costs ~50 ns here from branch
-    mispredictions; this costs a few.
-    """
-    nodes = np.asarray(nodes, dtype=np.float64)
-    n_buckets = 4 * (nodes.size - 1)
-    starts = nodes[0] + (nodes[-1] - nodes[0]) * np.arange(n_buckets) / n_buckets
-    idx = np.searchsorted(nodes, starts, side="right") - 1
-    return np.clip(idx, 0, nodes.size - 2).astype(np.int64)
-
-
-@njit(cache=True, inline="always")
-def _locate(nodes, lut, p):
-    """Index k of the interval [nodes[k], nodes[k+1]] holding p (clamped)."""
-    n_buckets = lut.size
-    b = int((p - nodes[0]) * (n_buckets / (nodes[-1] - nodes[0])))
-    if b < 0:
-        return 0
-    if b >= n_buckets:
-        return nodes.size - 2
-    k = lut[b]
-    while k < nodes.size - 2 and nodes[k + 1] <= p:
-        k += 1
-    return k
 
 
 @njit(cache=True, inline="always")
@@ -486,7 +392,7 @@ def trace_block(params, xs, ys, lx, ly, wx, wy, bwx, bwy, planes, cmin, cmax, bm
 
 #: Photons per block of the parallel loops: big enough that per-call array
 #: reference counts vanish, small enough to balance two cores.
-BLOCK = 64
+PHOTONS_PER_TASK = 64
 
 
 @njit(cache=True, parallel=True)
@@ -496,10 +402,10 @@ def _trace_many(params, xs, ys, lx, ly, wx, wy, bwx, bwy, planes, cmin, cmax, bm
     nref = np.empty(n, dtype=np.int16)
     nseg = np.empty(n, dtype=np.int32)
     no_path = np.empty((0, 3))
-    n_blocks = (n + BLOCK - 1) // BLOCK
+    n_blocks = (n + PHOTONS_PER_TASK - 1) // PHOTONS_PER_TASK
     for blk in prange(n_blocks):
-        lo = blk * BLOCK
-        hi = min(n, lo + BLOCK)
+        lo = blk * PHOTONS_PER_TASK
+        hi = min(n, lo + PHOTONS_PER_TASK)
         trace_block(params, xs, ys, lx, ly, wx, wy, bwx, bwy, planes, cmin, cmax, bmin, bmax,
                     zlo, zhi, key, first + lo, hi - lo, outcome[lo:hi], nref[lo:hi], nseg[lo:hi], no_path)
     return outcome, nref, nseg
@@ -509,15 +415,15 @@ def _trace_many(params, xs, ys, lx, ly, wx, wy, bwx, bwy, planes, cmin, cmax, bm
 def _trace_population(params, xs, ys, lx, ly, wx, wy, bwx, bwy, planes, cmin, cmax, bmin, bmax,
                       zlo, zhi, key, n, batches):
     n_ind = planes.shape[0]
-    n_blocks = (n + BLOCK - 1) // BLOCK
+    n_blocks = (n + PHOTONS_PER_TASK - 1) // PHOTONS_PER_TASK
     outcome = np.empty((n_ind, n), dtype=np.int8)
     nref = np.empty((n_ind, n), dtype=np.int16)
     nseg = np.empty((n_ind, n), dtype=np.int32)
     no_path = np.empty((0, 3))
     for job in prange(n_ind * n_blocks):
         ind = job // n_blocks
-        lo = (job - ind * n_blocks) * BLOCK
-        hi = min(n, lo + BLOCK)
+        lo = (job - ind * n_blocks) * PHOTONS_PER_TASK
+        hi = min(n, lo + PHOTONS_PER_TASK)
         trace_block(params, xs, ys, lx, ly, wx, wy, bwx, bwy, planes[ind], cmin[ind], cmax[ind],
                     bmin[ind], bmax[ind], zlo[ind], zhi[ind], key, lo, hi - lo, outcome[ind, lo:hi],
                     nref[ind, lo:hi], nseg[ind, lo:hi], no_path)
@@ -527,25 +433,6 @@ def _trace_population(params, xs, ys, lx, ly, wx, wy, bwx, bwy, planes, cmin, cm
             if outcome[ind, photon] == OUT_DETECTED:
                 det[ind, (photon * batches) // n] += 1
     return det, nseg
-
-
-def _grid(x, y) -> tuple:
-    """The grid arrays every kernel entry takes: (xs, ys, lx, ly, wx, wy, bwx, bwy)."""
-    x = np.ascontiguousarray(x, dtype=np.float64)
-    y = np.ascontiguousarray(y, dtype=np.float64)
-    return (x, y, cell_lookup(x), cell_lookup(y), np.diff(x), np.diff(y),
-            block_widths(x), block_widths(y))
-
-
-def _prepare(hf: Heightfield):
-    """Grid arrays, planes, cell bounds and z-range of one heightfield."""
-    grid = _grid(hf.x, hf.y)
-    z = np.ascontiguousarray(hf.z, dtype=np.float64)
-    if z.shape != (grid[1].size, grid[0].size):
-        raise ValueError(f"expected z of shape (ny, nx) = ({grid[1].size}, {grid[0].size}), "
-                         f"got {z.shape}")
-    planes, cmin, cmax = heightfield_planes(grid[0], grid[1], z)
-    return grid + (planes, cmin, cmax) + block_bounds(cmin, cmax) + (float(z.min()), float(z.max()))
 
 
 def trace_heightfield(scene: Scene, hf: Heightfield, photons: int, seed: int,
@@ -565,7 +452,7 @@ def trace_heightfield(scene: Scene, hf: Heightfield, photons: int, seed: int,
     """
     if photons < 1:
         raise ValueError(f"expected photons >= 1, got {photons}")
-    prepared = _prepare(hf)
+    prepared = prepare(hf)
     start = time.perf_counter()
     outcome, nref, nseg = _trace_many(scene.params, *prepared, np.uint64(stream_key(seed)),
                                       first_photon, photons)
@@ -582,7 +469,7 @@ def trace_paths(scene: Scene, hf: Heightfield, photons: int, seed: int):
     -------
     list of ((m, 3) float array of points, outcome code OUT_*)
     """
-    prepared = _prepare(hf)
+    prepared = prepare(hf)
     key = np.uint64(stream_key(seed))
     one = np.empty(1, dtype=np.int64)
     out = []
@@ -651,7 +538,7 @@ def trace_population(scene: Scene, x: np.ndarray, y: np.ndarray, zs: np.ndarray,
     zhi = zs.reshape(zs.shape[0], -1).max(axis=1)
     start = time.perf_counter()
     bmin, bmax = block_bounds(cmin, cmax)
-    det, segs = _trace_population(scene.params, *_grid(x, y), planes, cmin, cmax, bmin, bmax, zlo, zhi,
+    det, segs = _trace_population(scene.params, *grid_arrays(x, y), planes, cmin, cmax, bmin, bmax, zlo, zhi,
                                   np.uint64(stream_key(seed)), photons, batches)
     return PopulationResult(det, photons, int(segs.sum(dtype=np.int64)),
                             time.perf_counter() - start)

@@ -22,7 +22,7 @@ modes = 3
 population = 6
 generations = 2
 photons = 300
-batches = 3
+batches = 6
 retrace_photons = 3000
 """
 

@@ -1,6 +1,7 @@
 """`pipeline report DIR [--design FILE]`: rebuild DIR/report.md and its PNGs from the run's files.
 
-The design is --design, else DIR/design.toml, else the one *.toml in DIR.
+The design is --design, else DIR/design.toml, else the one *.toml in DIR,
+else designs/NAME.toml where NAME is surface.json's design name.
 """
 
 from __future__ import annotations
@@ -28,6 +29,12 @@ def find_design(folder: Path, given: str | None) -> Path:
     found = sorted(folder.glob("*.toml")) if folder.is_dir() else []
     if len(found) == 1:
         return found[0]
+    from pipeline.verify.claims import read_json
+
+    doc = read_json(folder / "surface.json") or {}
+    name = doc.get("design")
+    if isinstance(name, str) and name and (Path("designs") / f"{name}.toml").is_file():
+        return Path("designs") / f"{name}.toml"
     raise InputError(str(folder), None, "no design.toml in the run folder: pass --design FILE")
 
 

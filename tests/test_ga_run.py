@@ -163,3 +163,13 @@ def test_cmaes_runs_and_resumes_bit_identical(tmp_path):
     res = optimize(design, tmp_path / "run", resume=True)
     assert res.summary["made_by"]["optimizer"] == "cmaes"
     assert run_files(tmp_path / "ref") == run_files(tmp_path / "run")
+
+
+def test_cmaes_noise_handler_counts_its_reevaluations(tmp_path):
+    design = load_design(tiny_design(tmp_path, generations=2, population=20))
+    noisy = design.replace(ga=dataclasses.replace(design.ga, optimizer="cmaes"))
+    quiet = design.replace(ga=dataclasses.replace(design.ga, optimizer="cmaes", cma_noise=False))
+    a = optimize(noisy, tmp_path / "a")
+    b = optimize(quiet, tmp_path / "b")
+    assert b.evaluations == 60
+    assert a.evaluations == 60 + 2 * 3  # 2 + P/20 = 3 re-evaluations per pycma generation

@@ -70,3 +70,33 @@ def test_unreachable_scheduler_exits_2_before_writing(tmp_path, capsys):
                  "--scheduler", "tcp://127.0.0.1:9"]) == 2
     assert "--scheduler" in capsys.readouterr().err
     assert not out.exists()
+
+
+def test_set_overrides_surface_and_ga_keys(tmp_path, capsys):
+    design = tiny_design(tmp_path, generations=1, population=6, photons=100)
+    out = tmp_path / "out"
+    assert main(["optimize", str(design), "--out", str(out), "--quiet",
+                 "--set", "surface.basis=legendre", "--set", "surface.modes=3",
+                 "--set", "ga.initial='focused'", "--set", "ga.elite_pool=false"]) == 0
+    made = json.loads((out / "surface.json").read_text())["made_by"]
+    assert made["surface"]["basis"] == "legendre" and made["genes"] == 9
+    assert made["ga"]["initial"] == "focused" and made["ga"]["elite_pool"] is False
+
+
+@pytest.mark.parametrize("assign, needle", [
+    ("ga.nope=1", "ga.nope: unknown key"),
+    ("ga.elite_pool=3", "ga.elite_pool: must be true/false"),
+    ("surface.modes=0", None),  # fine for fft
+    ("gamodes", "expected surface.KEY=VALUE"),
+])
+def test_bad_set_exits_2_before_writing(tmp_path, capsys, assign, needle):
+    design = tiny_design(tmp_path, generations=0, population=4, photons=100)
+    out = tmp_path / "out"
+    code = main(["optimize", str(design), "--out", str(out), "--quiet", "--set", assign])
+    if needle is None:
+        assert code == 0
+        return
+    assert code == 2
+    err = capsys.readouterr().err.strip()
+    assert needle in err and len(err.splitlines()) == 1
+    assert not out.exists()

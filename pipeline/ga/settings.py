@@ -65,7 +65,7 @@ class GASettings:
                                     "the one-sided sign test over the M paired batches gives p < alpha")
     mutation_rate: float = setting(0.05, in_range(0.0, 1.0), "probability that a gene mutates")
     mutation_size: float = setting(0.02, positive, "largest mutation of a gene, as a fraction "
-                                   "of the box height (genes are Fourier amplitudes in mm)")
+                                   "of the box height (genes are Fourier or Legendre amplitudes in mm)")
     mutation_decay: float = setting(0.0, at_least(0.0), "a gene of frequency level k = max(|ky|, kx) "
                                     "mutates by at most mutation_size / (1 + k)^decay; 0: one size for all (the paper)")
     retrace_photons: int = setting(200_000, at_least(1),

@@ -18,7 +18,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable
 
-from pipeline.atomic import write_json
+from pipeline.atomic import write_json, write_text
 
 log = logging.getLogger(__name__)
 
@@ -85,6 +85,10 @@ def run_design(design, out_dir, *, resume: bool = False, workers: int = 1,
     result = optimize(design, out, resume=resume_opt, workers=workers, scheduler=scheduler,
                       on_generation=on_generation)
     seconds["optimize"] = time.perf_counter() - t0
+    source = Path(design.path)
+    if source.is_file():
+        # the run folder carries its design, so `pipeline report DIR` needs nothing else
+        write_text(out / "design.toml", source.read_text(encoding="utf-8"))
 
     stage("shape")
     t0 = time.perf_counter()

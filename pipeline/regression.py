@@ -121,6 +121,37 @@ def check_design(design_path: Path) -> CheckResult:
     return result
 
 
+def adopt_reference(design_path: Path, surface_path: Path, *, photons: int = 200_000,
+                    seed: int = 7, tolerance_sigma: float = 3.0,
+                    verify_photons: int = 100_000, note: str = "") -> dict:
+    """Make `surface_path` the reference result of the design at `design_path`.
+
+    Traces it with the kernel and writes `NAME/surface.npz` and
+    `NAME/expected.json` beside the design (atomically).  Returns expected.json.
+    """
+    import shutil
+
+    from pipeline.atomic import write_json, write_with
+    from pipeline.design import load_design
+    from pipeline.surface_io import load_surface
+    from pipeline.trace.kernel import trace_heightfield
+    from pipeline.trace.scene import Scene
+
+    design = load_design(design_path)
+    box = design.box
+    hf = load_surface(surface_path, box.width, box.depth, box.height)
+    traced = trace_heightfield(Scene.from_design(design), hf, photons, seed)
+    ref = reference_dir(Path(design_path))
+    expected = {"efficiency": traced.efficiency, "stderr": traced.stderr, "photons": photons,
+                "seed": seed, "tolerance_sigma": tolerance_sigma, "verify_photons": verify_photons}
+    if note:
+        expected["note"] = note
+    if Path(surface_path).resolve() != (ref / "surface.npz").resolve():
+        write_with(ref / "surface.npz", lambda tmp: shutil.copyfile(surface_path, tmp))
+    write_json(ref / "expected.json", expected)
+    return expected
+
+
 def check_all(folder: str | Path = "designs") -> list[CheckResult]:
     """Check every `*.toml` design in `folder`, in name order."""
     folder = Path(folder)

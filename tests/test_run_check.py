@@ -120,6 +120,20 @@ def test_check_fails_when_the_part_stops_being_valid(tmp_path, capsys):
     assert "part check" in capsys.readouterr().err
 
 
+def test_adopt_writes_a_reference_that_then_passes(tmp_path, capsys):
+    folder = tmp_path / "designs"
+    folder.mkdir()
+    design = folder / "tiny.toml"
+    design.write_text(TINY)
+    surface = tmp_path / "s.npz"
+    save_surface(surface, _tilted())
+    assert main(["check", "--adopt", str(design), str(surface)]) == 0
+    expected = json.loads((folder / "tiny" / "expected.json").read_text())
+    assert expected["photons"] == 200_000 and expected["efficiency"] > 0.02
+    assert (folder / "tiny" / "surface.npz").is_file()
+    assert main(["check", str(folder)]) == 0
+
+
 def test_check_bad_reference_is_exit_2(tmp_path, capsys):
     path, _ = _reference(tmp_path / "designs", _tilted())
     (tmp_path / "designs" / "tiny" / "expected.json").write_text('{"efficiency": "high"}')

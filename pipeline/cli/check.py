@@ -13,10 +13,21 @@ import sys
 def add_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("folder", nargs="?", default="designs", metavar="DIR",
                    help="folder of designs NAME.toml with references NAME/ (default designs)")
+    p.add_argument("--adopt", nargs=2, metavar=("DESIGN", "SURFACE"),
+                   help="make SURFACE (surface.npz) the reference of DESIGN: trace it and write "
+                        "NAME/surface.npz and NAME/expected.json beside the design, then stop")
+    p.add_argument("--note", default="", help="with --adopt: where the reference came from")
 
 
 def run(args) -> int:
-    from pipeline.regression import check_all
+    from pipeline.regression import adopt_reference, check_all
+
+    if args.adopt:
+        design, surface = args.adopt
+        e = adopt_reference(design, surface, note=args.note)
+        print(f"{design}: reference {e['efficiency']:.4f} +- {e['stderr']:.4f} "
+              f"({e['photons']} photons, seed {e['seed']})")
+        return 0
 
     results = check_all(args.folder)
     failed = 0

@@ -51,7 +51,7 @@ def main(argv: list[str]) -> int:
     from pipeline.ga import history
     from pipeline.surface_io import load_surface
 
-    figure, title, runs = argv[0], argv[1], [a.split("=", 1) for a in argv[2:]]
+    figure, title, runs = argv[0], argv[1], [a.rsplit("=", 1) for a in argv[2:]]
     out = ROOT / "docs" / "figures"
     fig, ax = plt.subplots(figsize=(6.4, 3.6), dpi=90)
     for label, run in runs:

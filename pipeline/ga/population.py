@@ -68,6 +68,21 @@ def focused_radii(design, n: int) -> np.ndarray:
     return np.geomspace(lo, hi * 1.5, n)
 
 
+def plane_heights(design, floor: np.ndarray | float, n: int) -> np.ndarray:
+    """``n`` heights (mm) of flat planes, evenly from the lowest allowed to the box top.
+
+    The lowest is the top of the height floor (which keeps a wall sensor
+    uncovered): for the isotropic ARAPUCA cell a plane just above the sensor
+    beats the flat top by 15 % (docs/results.md), so the initial population
+    should hold planes at every height, not only the flat top.
+    """
+    lo = float(np.max(floor))
+    hi = design.box.height
+    if n == 1:
+        return np.array([hi])
+    return np.linspace(min(lo, hi), hi, n)
+
+
 def focused_sections(design, x: np.ndarray, y: np.ndarray, radii: np.ndarray,
                      floor: np.ndarray | float = 0.0) -> np.ndarray:
     """Spherical caps with their paraxial focus on the detector, ``(len(radii), ny, nx)`` mm.

@@ -33,8 +33,8 @@ from pipeline.ga import checkpoint, history
 from pipeline.ga.algorithm import GenerationRecord, GeneticAlgorithm
 from pipeline.ga.bounds import clip_heights, height_floor
 from pipeline.ga.chromosome import FourierChromosome, LegendreChromosome, make_chromosome
-from pipeline.ga.population import (focused_radii, focused_sections, sphere_radii,
-                                   sphere_sections)
+from pipeline.ga.population import (focused_radii, focused_sections, plane_heights,
+                                   sphere_radii, sphere_sections)
 from pipeline.surface_io import Heightfield, save_surface
 
 log = logging.getLogger(__name__)
@@ -88,6 +88,11 @@ class Problem:
         else:
             radii = sphere_radii(self.design, population)
             z = sphere_sections(self.design, self.x, self.y, radii, self.floor)
+        n_planes = int(round(self.design.ga.planes * population))
+        if n_planes:
+            # the largest radii are the flattest sections: planes take their places
+            heights = plane_heights(self.design, self.floor, n_planes)
+            z[population - n_planes:] = np.maximum(heights[:, None, None], self.floor)
         return self.chromosome.encode(z)
 
 

@@ -56,6 +56,9 @@ class GASettings:
     initial: str = setting("spheres", one_of("spheres", "focused"),
                            "initial population: spheres centred on the detector (the paper) or "
                            "focused: spheres whose paraxial focus (R/2 below the vertex) is the detector")
+    planes: float = setting(0.0, in_range(0.0, 1.0), "fraction of the initial population that are flat "
+                            "planes at heights spread evenly from the lowest allowed (the sensor "
+                            "uncovered) to the box height, in place of the flattest sections")
     elites: int = setting(2, at_least(0), "best individuals copied unchanged (and re-evaluated)")
     elite_pool: bool = setting(True, None, "elites keep their fitness samples: re-evaluated every "
                                "generation on its photons and pooled, so the estimate sharpens "

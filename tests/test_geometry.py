@@ -296,3 +296,76 @@ def test_sensor_floor_faces(face, center, expect):
         assert (x0, x1, y0, y1) == (13.5, 16.5, D, D) and z == pytest.approx(expect)
     # a surface that already covers the sensor is not ours to change
     assert sensor_floors(design, Heightfield.flat(W, D, 3.0, N, N)) == ()
+
+
+def ga_clipped_surface(seed: int = 8, n: int = N) -> Heightfield:
+    """A GA individual as the optimiser makes one: 3 x 3 Fourier modes, clipped into [floor, H].
+
+    Scaled so that about a quarter of the nodes sit at the ceiling and a fifth at
+    the floor, with jumps of several mm between neighbours (like the real
+    arapuca-parallel and antenna outputs that the first geometry stage refused).
+    """
+    from pipeline.ga.bounds import clip_heights, height_floor
+    from pipeline.ga.chromosome import FourierChromosome
+
+    design = small_design()
+    chrom = FourierChromosome(n, n, 3)
+    genes = np.random.default_rng(seed).normal(0.0, 1.0, chrom.size) / (1.0 + chrom.levels) ** 1.5
+    z = chrom.decode(genes)
+    z = 5.5 + 6.0 * (z - z.mean()) / z.std()
+    x, y = np.linspace(0, W, n), np.linspace(0, D, n)
+    return Heightfield(x, y, clip_heights(z, height_floor(design, x, y), H))
+
+
+def test_adaptive_face_is_conforming():
+    import trimesh
+
+    from pipeline.geometry.heightmesh import adaptive_triangulation, refine_axis, surface_slab
+
+    factors = np.ones((5, 6), int)
+    factors[2, 3], factors[2, 2], factors[0, 0] = 4, 2, 8
+    lattice, faces, fmax = adaptive_triangulation(7, 6, factors)
+    x, y = refine_axis(np.linspace(0, 1, 7), fmax), refine_axis(np.linspace(0, 1, 6), fmax)
+    v = np.column_stack([x[lattice[:, 0]], y[lattice[:, 1]]])
+    a = v[faces]
+    area = 0.5 * ((a[:, 1, 0] - a[:, 0, 0]) * (a[:, 2, 1] - a[:, 0, 1])
+                  - (a[:, 2, 0] - a[:, 0, 0]) * (a[:, 1, 1] - a[:, 0, 1]))
+    assert area.min() > 0 and area.sum() == pytest.approx(1.0)     # counter-clockwise, covers the cell
+    verts, tris = surface_slab(v, 0.1 * np.sin(5 * v[:, 0]), faces, 1.0)
+    m = trimesh.Trimesh(verts, tris, process=False)
+    assert m.is_watertight and m.is_winding_consistent and m.euler_number == 2
+
+
+def test_ga_clipped_surface_shapes(tmp_path):
+    """A rough, clipped GA surface: smoothed within bounds, meshed within tolerance, exported."""
+    import trimesh
+
+    hf = ga_clipped_surface()
+    assert 0.15 < np.mean(hf.z >= H) < 0.4 and 0.1 < np.mean(hf.z <= hf.z.min()) < 0.4
+    assert max(np.abs(np.diff(hf.z, axis=0)).max(), np.abs(np.diff(hf.z, axis=1)).max()) > 2.5
+    design = small_design()
+    g = design.geometry
+    info = shape(design, hf, tmp_path, source="ga-like")
+    sm = info["smoothing"]
+    assert sm["departure_rms_mm"] <= g.smoothing_tolerance + 0.05       # wall/sensor raises on top
+    assert sm["departure_max_mm"] <= g.smoothing_max + 0.5
+    assert sm["clipped_input_nodes"]["ceiling"] > 0.15
+    assert info["genus"] == 4 and info["bodies"] == 1
+    assert info["optical_face_departure"]["max_mm"] <= g.mesh_tolerance
+    assert abs(info["step"]["volume_vs_stl_rel"]) < 0.01
+    assert info["mesh_grid"]["refine_max"] > 1                          # refined only where needed
+    assert info["mesh_grid"]["cells_by_refine"].get("1", 0) > 0
+    mesh = trimesh.load(tmp_path / "reflector.stl")
+    v = mesh.vertices
+    inside = (v[:, 0] > 1e-4) & (v[:, 0] < W - 1e-4) & (v[:, 1] > 1e-4) & (v[:, 1] < D - 1e-4)
+    assert v[inside, 2].min() >= hf.z.min() - 1e-5 and v[:, 2][inside].max() <= H + 3.0 + 1e-5
+    # the optical face, by rays, against the smoothed surface (clipped to [min z, H])
+    res = smooth_heightfield(hf, g.smoothing_tolerance, H, sensor_floors(design, hf), g.smoothing_max,
+                             g.max_slope)
+    rng = np.random.default_rng(2)
+    xy = rng.uniform([0, 0], [W, D], size=(3000, 2))
+    locs, idx, _ = mesh.ray.intersects_location(np.column_stack([xy, np.full(len(xy), -1.0)]),
+                                                np.tile([0.0, 0.0, 1.0], (len(xy), 1)), multiple_hits=False)
+    assert len(idx) == len(xy)
+    assert np.abs(locs[:, 2] - res.surface(xy[idx, 0], xy[idx, 1])).max() <= g.mesh_tolerance
+    assert locs[:, 2].max() <= H + 1e-5 and locs[:, 2].min() >= hf.z.min() - 1e-5

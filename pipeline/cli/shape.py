@@ -34,7 +34,8 @@ def run(args) -> int:
     print(f"{args.out}: {', '.join(sorted(f['file'] for f in info['files'].values()))}, geometry.json")
     print(f"volume {info['volume_mm3']:.1f} mm^3, {info['triangles']} triangles, genus {info['genus']}; "
           f"smoothing departs max {dep['departure_max_mm']:.3g} / rms {dep['departure_rms_mm']:.3g} mm "
-          f"(tolerance {dep['tolerance_mm']:g} mm)")
+          f"(bounds rms {dep['tolerance_mm']:g} / max {dep['max_allowed_mm']:g} mm"
+          f"{'' if dep['bounds_met'] else ', not met: see geometry.json smoothing.limited_by'})")
     eff = info.get("efficiency", {})
     if "difference" in eff:
         print(f"efficiency optimised {eff['optimised']['efficiency']:.4f} +- {eff['optimised']['stderr']:.4f}, "

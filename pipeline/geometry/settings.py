@@ -25,12 +25,22 @@ class GeometrySettings:
     # -- smoothing --------------------------------------------------------
     smoothing_tolerance: float = setting(
         0.1, positive,
-        "largest departure of the smoothed optical face from the optimised heights at the grid nodes, mm")
+        "RMS departure of the smoothed optical face from the optimised heights at the grid nodes, mm")
+    smoothing_max: float = setting(
+        1.0, positive,
+        "largest departure of the smoothed optical face from the optimised heights at any grid node, mm "
+        "(reached where the optimiser clipped its surface or jumped steeply: the creases smoothing rounds)")
+    max_slope: float = setting(
+        50.0, in_range(1.0, 89.0),
+        "steepest the smoothed optical face may be, degrees from horizontal: steeper faces make blades "
+        "thinner than min_wall where they meet the walls or each other (wins over the departure bounds, "
+        "reported)")
     mesh_tolerance: float = setting(
         0.05, positive,
         "largest departure of the meshed optical face from the smoothed surface (chord error), mm")
     max_refine: int = setting(
-        8, in_range(1, 32), "largest subdivision of each grid cell used to meet mesh_tolerance")
+        32, in_range(1, 64),
+        "largest subdivision of a grid cell (powers of two, cell by cell) used to meet mesh_tolerance")
     # -- the shell ----------------------------------------------------------
     thickness: float = setting(2.0, positive, "shell thickness behind the optical face, along the normal, mm")
     back: str = setting(

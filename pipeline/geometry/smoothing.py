@@ -1,12 +1,26 @@
 """Smoothing the optimiser's heightfield under a stated tolerance.
 
-The GA's surface is a grid of heights with facets and noise that a printer
-or a mill cannot reproduce.  We fit a bicubic smoothing spline
-(`scipy.interpolate.RectBivariateSpline`) and pick the largest smoothing
-factor whose fit stays within `tolerance` mm of every grid node, then keep
-the result inside the box (never above the wall tops, never more than the
-tolerance below the input's lowest node, never down to the window) and keep
-a wall sensor uncovered where the input left it uncovered.
+The GA's surface is a grid of heights with facets, noise and clipped
+plateaus that a printer or a mill cannot and should not reproduce: it clips
+every node into (floor, box height], so a real optimum has plateaus at the
+ceiling and the floor with jumps of several mm between neighbouring nodes.
+
+We fit a penalised bicubic B-spline (one knot per grid node, the integral of the
+squared third derivative penalised along x and along y, the
+tensor-product "sandwich" smoother), so a quadratic surface (a paraboloid)
+is never flattened and the fit has no knot placement of its own to go wrong
+(FITPACK's `RectBivariateSpline(s=...)` put a 1e6 mm excursion between the
+nodes of one real GA surface).  The penalty is the largest (bisection on
+log lambda) for which the departure at the grid nodes has an RMS within
+`smoothing_tolerance` and a maximum within `smoothing_max`: the maximum is
+reached where the optimiser clipped its surface or jumped steeply, and
+rounding those creases is the point.
+
+The result is then clipped to the optimiser's own range [min z, H] (never
+above the wall tops, never below the input's lowest node), which only brings
+it closer to every node, and a wall sensor that the input leaves uncovered
+stays uncovered.  The clip is exact in both exports: the mesh and the STEP
+cut the spline's solid with the planes z = H and z = min z.
 """
 
 from __future__ import annotations
@@ -20,9 +34,60 @@ from pipeline.surface_io import Heightfield
 
 log = logging.getLogger(__name__)
 
-#: Bisection on log(s): at most this many fits, stopping once s is known to 5 %.
-_BISECTION_STEPS = 30
-_LOG_S_RESOLUTION = 0.05
+#: Bisection on log(lambda) over [_LOG_LAM_LO, _LOG_LAM_HI], to this resolution.
+_LOG_LAM_LO, _LOG_LAM_HI = np.log(1e-8), np.log(1e8)
+_LOG_LAM_RESOLUTION = 0.05
+_BISECTION_STEPS = 40
+#: Order of the derivative penalised: 3 leaves quadratics (x^2, x y^2, ...) unpenalised.
+_PENALTY_ORDER = 3
+#: Nodes this close (mm) to a clip plane are snapped onto it (exactly coplanar booleans).
+SNAP_MM = 1e-7
+
+
+class TensorSpline:
+    """z = s(x, y): a tensor-product B-spline (scipy's `tck` layout).
+
+    Attributes
+    ----------
+    tck : (tx, ty, c) with c flat of shape (len(tx) - kx - 1) * (len(ty) - ky - 1)
+    degrees : (kx, ky)
+    """
+
+    def __init__(self, tx, ty, coef, kx: int = 3, ky: int = 3):
+        from scipy.interpolate import NdBSpline
+
+        self.tck = (np.asarray(tx, np.float64), np.asarray(ty, np.float64),
+                    np.ascontiguousarray(coef, np.float64).ravel())
+        self.degrees = (int(kx), int(ky))
+        self._coef = np.asarray(coef, np.float64)
+        self._nd = NdBSpline((self.tck[0], self.tck[1]), self._coef, (kx, ky), extrapolate=False)
+
+    def ev(self, x, y) -> np.ndarray:
+        """Values at points (x, y) of any matching shapes, mm."""
+        x = np.asanyarray(x, np.float64)
+        y = np.asanyarray(y, np.float64)
+        xb, yb = np.broadcast_arrays(x, y)
+        tx, ty = self.tck[0], self.tck[1]
+        pts = np.column_stack([np.clip(xb.ravel(), tx[0], tx[-1]), np.clip(yb.ravel(), ty[0], ty[-1])])
+        return self._nd(pts).reshape(xb.shape)
+
+    def slope(self, x, y) -> np.ndarray:
+        """|grad s| at points (x, y) of any matching shapes (dimensionless)."""
+        xb, yb = np.broadcast_arrays(np.asanyarray(x, np.float64), np.asanyarray(y, np.float64))
+        tx, ty = self.tck[0], self.tck[1]
+        pts = np.column_stack([np.clip(xb.ravel(), tx[0], tx[-1]), np.clip(yb.ravel(), ty[0], ty[-1])])
+        gx, gy = self._nd(pts, nu=(1, 0)), self._nd(pts, nu=(0, 1))
+        return np.hypot(gx, gy).reshape(xb.shape)
+
+    def __call__(self, x, y) -> np.ndarray:
+        """Values on the grid x (nx,) by y (ny,) as (nx, ny) (RectBivariateSpline's layout)."""
+        from scipy.interpolate import BSpline
+
+        x = np.clip(np.asarray(x, np.float64), self.tck[0][0], self.tck[0][-1])
+        y = np.clip(np.asarray(y, np.float64), self.tck[1][0], self.tck[1][-1])
+        bx = BSpline.design_matrix(x, self.tck[0], self.degrees[0]).toarray()
+        by = BSpline.design_matrix(y, self.tck[1], self.degrees[1]).toarray()
+        return bx @ self._coef @ by.T
 
 
 @dataclass(frozen=True)
@@ -31,14 +96,14 @@ class SmoothSurface:
 
     Attributes
     ----------
-    spline : scipy RectBivariateSpline over (x, y)
+    spline : TensorSpline (or any object with ``ev(x, y)`` and a ``tck``)
     z_lo, z_hi : float, mm
-        Clip range (just under the input's lowest height; the box height).
+        Clip range (the input's lowest height; the box height).
     floors : tuple of (x0, x1, y0, y1, z) floats, mm
         Rectangles in which the surface is raised to at least z (a wall sensor
         the input leaves uncovered stays uncovered).
     smoothing_factor : float
-        The spline's `s` (sum of squared residuals bound, mm^2).
+        The penalty weight lambda (dimensionless: per unit knot spacing).
     """
 
     spline: object
@@ -47,21 +112,45 @@ class SmoothSurface:
     floors: tuple = ()
     smoothing_factor: float = 0.0
 
-    def __call__(self, x, y) -> np.ndarray:
-        """Heights at points (x, y) (any matching shapes), mm."""
+    def raw(self, x, y) -> np.ndarray:
+        """The spline with the floors, not clipped (the meshed nodes), mm."""
         x = np.asanyarray(x, dtype=np.float64)
         y = np.asanyarray(y, dtype=np.float64)
         z = self.spline.ev(x, y)
-        z = np.clip(z, self.z_lo, self.z_hi)
         for x0, x1, y0, y1, zf in self.floors:
             inside = (x >= x0) & (x <= x1) & (y >= y0) & (y <= y1)
             z = np.where(inside, np.maximum(z, zf), z)
         return z
 
+    def max_slope_deg(self, x, y) -> float:
+        """Steepest slope of the (clipped) surface at the points, degrees from horizontal."""
+        X, Y = np.meshgrid(np.asarray(x, np.float64), np.asarray(y, np.float64))
+        z = self.spline.ev(X, Y)
+        free = (z > self.z_lo) & (z < self.z_hi)
+        if not free.any():
+            return 0.0
+        return float(np.degrees(np.arctan(self.spline.slope(X[free], Y[free]).max())))
+
+    def clip(self, z) -> np.ndarray:
+        """Clip heights into [z_lo, z_hi] (what the booleans do to the solid)."""
+        return np.clip(z, self.z_lo, self.z_hi)
+
+    def __call__(self, x, y) -> np.ndarray:
+        """Heights at points (x, y) (any matching shapes), mm."""
+        return self.clip(self.raw(x, y))
+
     def grid(self, x, y) -> np.ndarray:
         """Heights on the grid x (nx,), y (ny,) as (ny, nx), mm."""
         X, Y = np.meshgrid(np.asarray(x, np.float64), np.asarray(y, np.float64))
         return self(X, Y)
+
+    def raw_grid(self, x, y) -> np.ndarray:
+        """Unclipped node heights (floors applied, snapped onto nearby clip planes), (ny, nx) mm."""
+        X, Y = np.meshgrid(np.asarray(x, np.float64), np.asarray(y, np.float64))
+        z = self.raw(X, Y)
+        for plane in (self.z_lo, self.z_hi):
+            z = np.where(np.abs(z - plane) < SNAP_MM, plane, z)
+        return z
 
 
 @dataclass(frozen=True)
@@ -69,15 +158,33 @@ class SmoothingResult:
     surface: SmoothSurface
     departure_max: float     # mm, at the input's grid nodes
     departure_rms: float     # mm, at the input's grid nodes
-    tolerance: float         # mm
+    tolerance: float         # mm, RMS bound
+    max_allowed: float       # mm, bound on the largest departure
+    beyond_tolerance: float = 0.0   # fraction of nodes departing more than `tolerance`
+    worst_node: tuple = ()          # (x, y, z optimised, z smoothed) where the departure is largest
+    clipped_nodes: dict = None      # {"ceiling": fraction at H, "floor": fraction at min z}
+    limited_by: str = "departure bounds"   # what set the penalty: the bounds, or max_slope
+    max_slope_deg: float | None = None
 
     def summary(self) -> dict:
         return {
-            "method": "bicubic smoothing spline (scipy RectBivariateSpline), largest s within tolerance",
+            "method": ("penalised bicubic B-spline (a knot per node, integral of the squared 3rd "
+                       "derivative penalised along x and along y), largest penalty with RMS and max departure at the nodes within "
+                       "bounds, clipped to [min z, H]"),
             "tolerance_mm": self.tolerance,
-            "smoothing_factor_mm2": self.surface.smoothing_factor,
+            "tolerance_is": "RMS of the departure at the grid nodes",
+            "max_allowed_mm": self.max_allowed,
+            "smoothing_factor": self.surface.smoothing_factor,
+            "max_slope_deg": self.max_slope_deg,
+            "limited_by": self.limited_by,
+            "bounds_met": bool(self.departure_rms <= self.tolerance + 1e-12
+                               and self.departure_max <= self.max_allowed + 1e-12),
             "departure_max_mm": self.departure_max,
             "departure_rms_mm": self.departure_rms,
+            "nodes_beyond_tolerance": self.beyond_tolerance,
+            "worst_node_mm": list(self.worst_node),
+            "clipped_input_nodes": self.clipped_nodes or {},
+            "clip_mm": [self.surface.z_lo, self.surface.z_hi],
             "sensor_floors": [list(f) for f in self.surface.floors],
         }
 
@@ -110,54 +217,203 @@ def sensor_floors(design, hf: Heightfield) -> tuple:
     return (rect + (float(z_top),),)
 
 
-def _fit(hf: Heightfield, s: float):
-    from scipy.interpolate import RectBivariateSpline
+def refine_nodes(nodes, factor: int) -> np.ndarray:
+    """Split each interval of `nodes` into `factor` equal parts."""
+    nodes = np.asarray(nodes, np.float64)
+    t = np.arange(factor) / factor
+    return np.append((nodes[:-1, None] + np.diff(nodes)[:, None] * t).ravel(), nodes[-1])
 
-    kx = min(3, hf.x.size - 1)
-    ky = min(3, hf.y.size - 1)
-    return RectBivariateSpline(hf.x, hf.y, hf.z.T, kx=kx, ky=ky, s=s)
+
+def _axis_smoother(nodes: np.ndarray):
+    """Knots, degree, and (B, L) of the 1-D penalised cubic fit on `nodes` (penalty L^T L)."""
+    from scipy.interpolate import BSpline
+
+    k = min(3, nodes.size - 1)
+    t = np.r_[[nodes[0]] * k, nodes, [nodes[-1]] * k]
+    B = BSpline.design_matrix(nodes, t, k).toarray()
+    n = B.shape[1]
+    # penalty: the integral of the squared 3rd derivative (exact for a cubic:
+    # piecewise constant), whose null space is exactly the quadratics
+    order = min(_PENALTY_ORDER, k)
+    if order < 1:
+        L = np.zeros((1, n))
+    else:
+        mid = 0.5 * (nodes[1:] + nodes[:-1])
+        h = np.diff(nodes)
+        eye = np.eye(n)
+        d = np.stack([BSpline(t, eye[i], k).derivative(order)(mid) for i in range(n)], 1)  # (m, n)
+        L = d * np.sqrt(h)[:, None] * float(np.mean(h)) ** (order - 0.5)    # P = L^T L
+    return t, k, B, L
+
+
+def _raise_to_floors(coef: np.ndarray, tx, ty, floors: tuple, hf: Heightfield) -> np.ndarray:
+    """Raise the wall's coefficients so the spline stays >= each floor along it.
+
+    On a wall, the clamped spline is the 1-D B-spline of that wall's row (or
+    column) of coefficients; with every coefficient whose support meets the
+    floor's span at or above z, the spline is at or above z there (convex
+    hull), and nothing changes beyond one grid cell from the wall.
+    """
+    coef = coef.copy()
+    w, d = float(hf.x[-1]), float(hf.y[-1])
+    for x0, x1, y0, y1, zf in floors:
+        if x0 == x1 and x0 in (0.0, w):
+            i = 0 if x0 == 0.0 else -1
+            k = np.arange(coef.shape[1])
+            hit = (ty[k] <= y1) & (ty[k + 4] >= y0)
+            coef[i, hit] = np.maximum(coef[i, hit], zf)
+        elif y0 == y1 and y0 in (0.0, d):
+            j = 0 if y0 == 0.0 else -1
+            k = np.arange(coef.shape[0])
+            hit = (tx[k] <= x1) & (tx[k + 4] >= x0)
+            coef[hit, j] = np.maximum(coef[hit, j], zf)
+    return coef
+
+
+def _wall_slopes(make, best, hf, z, max_slope_deg: float, floors: tuple):
+    """Raise the wall rows of coefficients so the face leaves each wall no steeper than the limit.
+
+    Where the face rises steeply away from a wall, the lip (flush with the
+    wall) and the face make a knife edge thinner than any printable wall.
+    On a clamped cubic, along each row of coefficients across a wall, the
+    slope in the wall's first cell is sum_i c_i B_i'(u); the wall's own
+    coefficient c_0 enters with B_0' < 0, so raising it by
+    max_u (slope(u) - m) / |B_0'(u)| (m = tan(max_slope), u over the first
+    60 % of the cell) makes every row
+    no steeper than m there; a row of the along-wall direction is a convex
+    combination of rows, so the surface is too.  Nothing changes beyond one
+    grid cell from the wall.  Returns (surface, residuals, largest raise in mm).
+    """
+    from scipy.interpolate import BSpline
+
+    m = np.tan(np.radians(max_slope_deg))
+    tx, ty = best.spline.tck[0], best.spline.tck[1]
+
+    def first_cell(t, nodes, end: int):
+        # derivative basis (rising away from the wall is positive) at samples in the wall's first cell
+        u = np.linspace(0.0, 0.6, 13)
+        if end == 0:
+            pts = nodes[0] + u * (nodes[1] - nodes[0])
+            sign = 1.0
+        else:
+            pts = nodes[-1] - u * (nodes[-1] - nodes[-2])
+            sign = -1.0
+        n = len(t) - 4
+        eye = np.eye(n)
+        d = np.stack([BSpline(t, eye[i], 3).derivative(1)(pts) for i in range(n)], 1) * sign
+        return d                                     # (samples, n)
+
+    dx0, dx1 = first_cell(tx, hf.x, 0), first_cell(tx, hf.x, -1)
+    dy0, dy1 = first_cell(ty, hf.y, 0), first_cell(ty, hf.y, -1)
+    lift = {"max": 0.0}
+
+    def raise_rows(c, d, wall):
+        # c: (n_across, n_along) with the wall's coefficient at index `wall`
+        slope = d @ c                                  # (samples, n_along)
+        w = -d[:, wall]                               # > 0: raising c_wall lowers the slope
+        need = np.where(w[:, None] > 1e-12, (slope - m) / np.maximum(w[:, None], 1e-12), 0.0)
+        delta = np.maximum(need.max(axis=0), 0.0)
+        c[wall, :] += delta
+        return float(delta.max())
+
+    def wall_lift(c):
+        c = c.copy()
+        most = 0.0
+        for _ in range(2):  # corners: both walls
+            most = max(most, raise_rows(c, dx0, 0), raise_rows(c, dx1, -1))
+            ct = c.T.copy()
+            most = max(most, raise_rows(ct, dy0, 0), raise_rows(ct, dy1, -1))
+            c = ct.T.copy()
+        lift["max"] = max(lift["max"], most)
+        return c
+
+    surf, res = make(best.smoothing_factor, raise_floors=bool(floors), wall_lift=wall_lift)
+    return surf, res, lift["max"]
 
 
 def smooth_heightfield(hf: Heightfield, tolerance: float, z_hi: float,
-                       floors: tuple = ()) -> SmoothingResult:
-    """Fit the smoothest spline within `tolerance` mm of every node.
+                       floors: tuple = (), max_departure: float | None = None,
+                       max_slope_deg: float | None = None) -> SmoothingResult:
+    """Fit the smoothest P-spline whose node departures meet both bounds.
 
     Parameters
     ----------
     hf : Heightfield
         The optimised surface (validated: inside the box).
     tolerance : float, mm
-        Largest allowed |f(x_i, y_j) - z_ij|.
+        Largest RMS of f(x_i, y_j) - z_ij over the nodes.
     z_hi : float, mm
         The box height (the surface never rises above it).
     floors : tuple
         See `SmoothSurface.floors`.
+    max_departure : float, mm, or None (= tolerance: every node within it)
+        Largest |f(x_i, y_j) - z_ij| at any node.
+    max_slope_deg : float or None
+        Steepest the smoothed face may be (degrees from horizontal).  It wins
+        over the departure bounds: where they allow only a steeper fit, the
+        penalty grows until the slope is met, and the departures (then beyond
+        their bounds) are reported as they are, with ``limited_by``.
     """
     z = np.asarray(hf.z, np.float64)
-    # Below: never further than the tolerance under the input's lowest node, and
-    # never down to the window (z > 0); above: never over the wall tops.
-    z_lo = float(max(z.min() - tolerance, 0.5 * z.min()))
+    max_departure = float(tolerance if max_departure is None else max_departure)
+    z_lo = float(z.min())
+    ax = _axis_smoother(np.asarray(hf.x, np.float64))
+    ay = _axis_smoother(np.asarray(hf.y, np.float64))
 
-    def make(s: float) -> tuple[SmoothSurface, float]:
-        surf = SmoothSurface(_fit(hf, s), z_lo, float(z_hi), tuple(floors), float(s))
-        return surf, float(np.abs(surf.grid(hf.x, hf.y) - z).max())
+    def operator(a, lam: float) -> np.ndarray:
+        # least squares on [B; sqrt(lam) L] (stable where B^T B + lam P is not), plus a
+        # tiny ridge: n + 2 coefficients for n nodes, so lam -> 0 stays well posed
+        B, L = a[2], a[3]
+        n = B.shape[1]
+        M = np.vstack([B, np.sqrt(lam) * L, 1e-6 * np.eye(n)])
+        return np.linalg.pinv(M)[:, :B.shape[0]]
 
-    best, best_dep = make(0.0)  # interpolation: exact at the nodes
-    if best_dep > tolerance:
-        log.warning("spline interpolation departs %.3g mm > tolerance %.3g mm", best_dep, tolerance)
-    lo, hi = np.log(1e-6 * z.size * tolerance**2), np.log(z.size * tolerance**2)
-    for _ in range(_BISECTION_STEPS):
-        mid = 0.5 * (lo + hi)
-        try:
-            surf, dep = make(float(np.exp(mid)))
-        except ValueError:  # FITPACK: s too small to reach; a larger s may fit
-            lo = mid
-            continue
-        if dep <= tolerance:
-            best, best_dep, lo = surf, dep, mid
-        else:
-            hi = mid
-        if hi - lo < _LOG_S_RESOLUTION:
-            break
-    res = best.grid(hf.x, hf.y) - z
-    return SmoothingResult(best, float(np.abs(res).max()), float(np.sqrt(np.mean(res**2))), float(tolerance))
+    def make(lam: float, raise_floors: bool = False, wall_lift=None):
+        # tiny ridge: n + 2 coefficients for n nodes, so lam -> 0 stays well posed
+        Ax, Ay = operator(ax, lam), operator(ay, lam)
+        coef = Ax @ z.T @ Ay.T                                            # (ncx, ncy)
+        if wall_lift is not None:
+            coef = wall_lift(coef)
+        if raise_floors:
+            coef = _raise_to_floors(coef, ax[0], ay[0], floors, hf)
+        spline = TensorSpline(ax[0], ay[0], coef, ax[1], ay[1])
+        surf = SmoothSurface(spline, z_lo, float(z_hi), tuple(floors), float(lam))
+        res = surf.grid(hf.x, hf.y) - z
+        return surf, res
+
+    def ok(res) -> bool:
+        return np.sqrt(np.mean(res**2)) <= tolerance and np.abs(res).max() <= max_departure
+
+    lo, hi = _LOG_LAM_LO, _LOG_LAM_HI
+    best, best_res = make(float(np.exp(lo)))
+    if not ok(best_res):
+        log.warning("the least-smoothed fit departs %.3g mm rms / %.3g mm max (bounds %.3g / %.3g mm)",
+                    np.sqrt(np.mean(best_res**2)), np.abs(best_res).max(), tolerance, max_departure)
+    top, top_res = make(float(np.exp(hi)))
+    if ok(top_res):
+        best, best_res = top, top_res
+    else:
+        for _ in range(_BISECTION_STEPS):
+            mid = 0.5 * (lo + hi)
+            surf, res = make(float(np.exp(mid)))
+            if ok(res):
+                best, best_res, lo = surf, res, mid
+            else:
+                hi = mid
+            if hi - lo < _LOG_LAM_RESOLUTION:
+                break
+    limited_by = "departure bounds"
+    if max_slope_deg is not None:
+        best, best_res, raised = _wall_slopes(make, best, hf, z, max_slope_deg, floors)
+        if raised:
+            limited_by = f"departure bounds; max_slope at the walls (raised {raised:.3g} mm at most)"
+    if floors and max_slope_deg is None:  # the sensor floors, reported in the departures
+        best, best_res = make(best.smoothing_factor, raise_floors=True)
+    dep = np.abs(best_res)
+    j, i = np.unravel_index(int(np.argmax(dep)), dep.shape)
+    clipped = {"ceiling": float(np.mean(z >= z_hi - 1e-9)), "floor": float(np.mean(z <= z_lo + 1e-9))}
+    return SmoothingResult(
+        best, float(dep.max()), float(np.sqrt(np.mean(best_res**2))), float(tolerance), max_departure,
+        float(np.mean(dep > tolerance)),
+        (float(hf.x[i]), float(hf.y[j]), float(z[j, i]), float(z[j, i] + best_res[j, i])), clipped,
+        limited_by, max_slope_deg)

@@ -9,7 +9,7 @@ from __future__ import annotations
 import numpy as np
 
 from pipeline.geometry.features import Layout, hole_polygon_radius
-from pipeline.geometry.heightmesh import slab
+from pipeline.geometry.heightmesh import slab, surface_slab
 from pipeline.geometry.solid_checks import check_manifold
 
 
@@ -28,25 +28,32 @@ def box(x0, x1, y0, y1, z0, z1):
     return mf.Manifold.cube([x1 - x0, y1 - y0, z1 - z0]).translate([x0, y0, z0])
 
 
-def build_solid(layout: Layout, x, y, z_face, back=None, back_grid=None):
+def build_solid(layout: Layout, face, back=None, back_grid=None, z_lo: float | None = None):
     """The reflector as a manifold3d.Manifold, box frame, mm.
 
     Parameters
     ----------
     layout : Layout
-    x : (nx,), y : (ny,), z_face : (ny, nx) float, mm
-        The meshed optical face over the whole box opening.
+    face : FaceMesh-like (``vertices (n, 3)``, ``faces (m, 3)`` counter-clockwise from +z)
+        The meshed optical face over the whole box opening, before the clip
+        planes: the union with the region above z = H and the intersection
+        with z >= z_lo cut it exactly where the spline crosses them.
     back : callable f(x, y) -> z, mm, or None
         The offset back (shell) sampled on `back_grid`; None for a flat back.
     back_grid : (xb (nbx,), yb (nby,)) nodes over the opening shrunk by lip_width / 2
+    z_lo : float, mm, or None: the lowest the optical face may go (the clip below)
     """
     import manifold3d as mf
 
     L = layout
-    z_big = L.z_top + 1.0
-    v, f = slab(x, y, z_face, np.full_like(z_face, z_big))
+    fv = np.asarray(face.vertices, np.float64)
+    z_big = max(L.z_top, float(fv[:, 2].max())) + 1.0
+    v, f = surface_slab(fv[:, :2], fv[:, 2], face.faces, z_big)
     above = to_manifold(v, f, "optical column") + box(
         L.outline[0] - 1, L.outline[1] + 1, L.outline[2] - 1, L.outline[3] + 1, L.flange_bottom, z_big + 1)
+    if z_lo is not None and fv[:, 2].min() < z_lo:
+        above = above ^ box(L.outline[0] - 2, L.outline[1] + 2, L.outline[2] - 2, L.outline[3] + 2,
+                            z_lo, z_big + 2)
     above = check_manifold(above, "region above the optical face and the wall tops", one_body=False)
 
     if L.back == "flat":

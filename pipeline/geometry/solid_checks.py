@@ -15,9 +15,9 @@ from pipeline.errors import CheckFailed
 log = logging.getLogger(__name__)
 
 #: A thin wall is two faces closer than min_wall whose normals are within
-#: ~25 degrees of opposite (cos 155 deg ~ -0.9).  Sharp edges, where a face
+#: ~37 degrees of opposite (cos 143 deg ~ -0.8, as pipeline.verify counts them).  Sharp edges, where a face
 #: meets a neighbour at an angle, are not walls and are not counted.
-OPPOSITE_COS = -0.9
+OPPOSITE_COS = -0.8
 #: Ray start offset inside the solid, mm (float32 in Embree: ~1e-5 mm at 100 mm).
 RAY_EPS_MM = 1e-3
 

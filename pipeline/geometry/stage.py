@@ -23,9 +23,10 @@ import numpy as np
 from pipeline.atomic import atomic_path
 from pipeline.errors import CheckFailed, InputError
 from pipeline.geometry.features import Layout, make_layout
-from pipeline.geometry.heightmesh import chord_error, refine_axis
+from pipeline.geometry.heightmesh import (adaptive_triangulation, cell_chord_errors, refine_axis,
+                                          triangle_chord_errors)
 from pipeline.geometry.shell import measured_thickness, offset_back
-from pipeline.geometry.smoothing import SmoothingResult, sensor_floors, smooth_heightfield
+from pipeline.geometry.smoothing import SNAP_MM, SmoothingResult, sensor_floors, smooth_heightfield
 from pipeline.surface_io import Heightfield, validate_heightfield
 
 log = logging.getLogger(__name__)
@@ -34,11 +35,39 @@ log = logging.getLogger(__name__)
 #: of mesh_tolerance (the estimate samples 7 points per triangle; the margin
 #: covers what falls between them).
 CHORD_MARGIN = 0.8
+#: Largest uniform refinement of the grid heightfield handed to the kernel.
+TRACE_REFINE_MAX = 8
 #: Rays cast up through the window to measure the meshed optical face.
 DEPARTURE_RAYS = 4000
 
 FILES = {"stl": "reflector.stl", "threemf": "reflector.3mf", "step": "reflector.step",
          "print_stl": "reflector-print.stl"}
+
+
+@dataclass(frozen=True)
+class FaceMesh:
+    """The meshed optical face before the clip planes cut it (box frame, mm).
+
+    vertices : (n, 3) float, the nodes at the unclipped spline's heights
+    faces : (m, 3) int, counter-clockwise seen from +z
+    factors : (ny - 1, nx - 1) int, the subdivision of each input grid cell
+    chord_error : float, mm, largest |clip(mesh) - smoothed| at 7 points per triangle
+    """
+
+    vertices: np.ndarray
+    faces: np.ndarray
+    factors: np.ndarray
+    chord_error: float
+
+    def summary(self) -> dict:
+        f = self.factors
+        levels, counts = np.unique(f, return_counts=True)
+        return {"method": "adaptive: each input grid cell split by its own power of two until its chord "
+                          "error is within the margin; conforming (no hanging nodes)",
+                "input_cells": [int(f.shape[1]), int(f.shape[0])],
+                "refine_max": int(f.max()),
+                "cells_by_refine": {str(int(a)): int(b) for a, b in zip(levels, counts)},
+                "face_triangles": int(len(self.faces)), "face_nodes": int(len(self.vertices))}
 
 
 @dataclass
@@ -49,32 +78,80 @@ class Part:
     manifold: object             # manifold3d.Manifold
     smoothing: SmoothingResult
     layout: Layout
-    face_grid: tuple             # (x (nx,), y (ny,), z (ny, nx)): the meshed optical face
+    face: FaceMesh               # the meshed optical face (before the clip planes)
     back: object                 # shell.OffsetBack or None
+    input_grid: tuple            # (x (nx,), y (ny,)): the optimiser's grid
     info: dict = field(default_factory=dict)
     timings: dict = field(default_factory=dict)
 
     @property
+    def trace_refine(self) -> int:
+        """Refinement of the input grid for `smoothed_heightfield` (the face's largest, at most 8)."""
+        return int(min(self.face.factors.max(), TRACE_REFINE_MAX))
+
+    @property
     def smoothed_heightfield(self) -> Heightfield:
-        """The meshed optical face as a Heightfield (what the STL's face is, exactly)."""
-        return Heightfield(*self.face_grid)
+        """The smoothed face sampled on the input grid refined uniformly by `trace_refine`.
+
+        A grid heightfield for the kernel.  It is the STL's face exactly where no
+        clip plane cuts a cell and every cell has that refinement; elsewhere it
+        departs from it by at most its chord error (`trace_grid_chord_error`).
+        """
+        k = self.trace_refine
+        x, y = refine_axis(self.input_grid[0], k), refine_axis(self.input_grid[1], k)
+        return Heightfield(x, y, self.smoothing.surface.grid(x, y))
 
 
-def mesh_grid(surface, hf: Heightfield, tolerance: float, max_refine: int, source: str):
-    """Refine the input grid until the chord error is within tolerance.
+def mesh_face(surface, hf: Heightfield, tolerance: float, max_refine: int, source: str) -> FaceMesh:
+    """Mesh the optical face adaptively until the chord error is within tolerance.
 
-    Returns (x, y, z, factor, chord_error_mm).
+    Each cell of the input grid is split by 1, 2, 4, ... (<= max_refine)
+    until the largest |clip(PL) - smoothed| sampled in it is within
+    CHORD_MARGIN * tolerance; clip is what the solid's booleans do with the
+    planes z = H and z = min z, so a crease where the spline crosses them is
+    exact and costs no refinement.
     """
-    err = np.inf
-    for factor in range(1, max_refine + 1):
-        x, y = refine_axis(hf.x, factor), refine_axis(hf.y, factor)
-        z = surface.grid(x, y)
-        err = chord_error(surface, x, y, z)
-        if err <= CHORD_MARGIN * tolerance:
-            return x, y, z, factor, err
-    raise InputError(source, "geometry.mesh_tolerance",
-                     f"{tolerance:g} mm not reached with max_refine = {max_refine} "
-                     f"(chord error {err:.3g} mm): raise one of them or smoothing_tolerance")
+    x, y = np.asarray(hf.x, np.float64), np.asarray(hf.y, np.float64)
+    target = CHORD_MARGIN * tolerance
+    factors = np.zeros((y.size - 1, x.size - 1), np.int64)
+    jj, ii = np.nonzero(factors == 0)
+    pending = np.column_stack([ii, jj])
+    f, err = 1, np.zeros(0)
+    while len(pending) and f <= max_refine:
+        err = cell_chord_errors(surface, x, y, pending, f)
+        done = err <= target
+        factors[pending[done, 1], pending[done, 0]] = f
+        last = f
+        pending, err, f = pending[~done], err[~done], 2 * f
+    if len(pending) and err.max() <= tolerance:   # at max_refine: within tolerance, if not the margin
+        factors[pending[:, 1], pending[:, 0]] = last
+        pending = pending[:0]
+    if len(pending):
+        raise InputError(source, "geometry.mesh_tolerance",
+                         f"{tolerance:g} mm not reached with max_refine = {max_refine} in "
+                         f"{len(pending)} grid cells (chord error {err.max():.3g} mm): "
+                         "raise one of them or smoothing_tolerance")
+    while True:  # the fans next to finer cells: check the mesh as it is
+        lattice, faces, fmax = adaptive_triangulation(x.size, y.size, factors)
+        xf, yf = refine_axis(x, fmax), refine_axis(y, fmax)
+        X, Y = xf[lattice[:, 0]], yf[lattice[:, 1]]
+        Z = surface.raw(X, Y)
+        for plane in (surface.z_lo, surface.z_hi):
+            Z = np.where(np.abs(Z - plane) < SNAP_MM, plane, Z)
+        v = np.column_stack([X, Y, Z])
+        tri_err = triangle_chord_errors(surface, v, faces)
+        bad = tri_err > target
+        c = v[faces[bad]].mean(axis=1)
+        bi = np.clip(np.searchsorted(x, c[:, 0]) - 1, 0, x.size - 2)
+        bj = np.clip(np.searchsorted(y, c[:, 1]) - 1, 0, y.size - 2)
+        if not bad.any() or (factors[bj, bi] * 2 > max_refine).any():
+            break
+        factors[bj, bi] *= 2
+    if tri_err.max() > tolerance:
+        raise InputError(source, "geometry.mesh_tolerance",
+                         f"{tolerance:g} mm not reached with max_refine = {max_refine} "
+                         f"(chord error {tri_err.max():.3g} mm): raise one of them or smoothing_tolerance")
+    return FaceMesh(v, faces, factors, float(tri_err.max()))
 
 
 def build_part(design, hf: Heightfield, source: str = "<surface>") -> Part:
@@ -95,20 +172,26 @@ def build_part(design, hf: Heightfield, source: str = "<surface>") -> Part:
     hf = validate_heightfield(hf, W, D, H, source)
     timings = {}
     t0 = time.perf_counter()
-    sm = smooth_heightfield(hf, g.smoothing_tolerance, H, sensor_floors(design, hf))
-    x, y, z, factor, chord = mesh_grid(sm.surface, hf, g.mesh_tolerance, g.max_refine, design.path)
+    sm = smooth_heightfield(hf, g.smoothing_tolerance, H, sensor_floors(design, hf), g.smoothing_max,
+                            g.max_slope)
+    face = mesh_face(sm.surface, hf, g.mesh_tolerance, g.max_refine, design.path)
     timings["smoothing_s"] = time.perf_counter() - t0
 
     t0 = time.perf_counter()
     half = g.lip_width / 2
-    xb, yb = inset_grid(x, half, W - half), inset_grid(y, half, D - half)
+    # the back's grid: the input grid refined to a spacing of at most thickness / 2
+    h = max(np.diff(hf.x).max(), np.diff(hf.y).max())
+    kb = max(1, int(np.ceil(h / (g.thickness / 2))))
+    xr, yr = refine_axis(hf.x, kb), refine_axis(hf.y, kb)
+    xb, yb = inset_grid(xr, half, W - half), inset_grid(yr, half, D - half)
     back, zb_max = None, -np.inf
     if g.back == "shell":
-        spacing = max(min(np.diff(x).min(), np.diff(y).min()), g.thickness / 2)
+        spacing = max(min(np.diff(xr).min(), np.diff(yr).min()), g.thickness / 2)
         back = offset_back(sm.surface, (half, W - half, half, D - half), g.thickness, spacing)
         zb_max = float(back.grid(xb, yb).max())
-    layout = make_layout(design, float(z.max()), zb_max)
-    manifold = build_solid(layout, x, y, z, back, (xb, yb))
+    z_face_max = float(sm.surface.clip(face.vertices[:, 2]).max())
+    layout = make_layout(design, z_face_max, zb_max)
+    manifold = build_solid(layout, face, back, (xb, yb), z_lo=sm.surface.z_lo)
     mesh = to_trimesh(manifold)
     timings["solid_s"] = time.perf_counter() - t0
 
@@ -116,19 +199,19 @@ def build_part(design, hf: Heightfield, source: str = "<surface>") -> Part:
     n_holes = len(layout.holes)
     info = check_mesh(mesh, "part mesh", genus=n_holes)
     info["min_wall_mm"] = check_min_wall(mesh, g.min_wall, "part mesh")
-    info["thickness"] = _thickness(g, sm.surface, layout, W, D, back, xb, yb, z)
+    info["thickness"] = _thickness(g, sm.surface, layout, W, D, back, xb, yb, z_face_max)
     info["optical_face_departure"] = _ray_departure(mesh, sm.surface, W, D, g.mesh_tolerance,
                                                     design.ga.seed)
-    info["optical_face_departure"]["chord_error_estimate_mm"] = chord
-    info["mesh_grid"] = {"nx": int(x.size), "ny": int(y.size), "refine": factor}
+    info["optical_face_departure"]["chord_error_estimate_mm"] = face.chord_error
+    info["mesh_grid"] = face.summary()
     timings["checks_s"] = time.perf_counter() - t0
-    return Part(mesh, manifold, sm, layout, (x, y, z), back, info, timings)
+    return Part(mesh, manifold, sm, layout, face, back, (hf.x, hf.y), info, timings)
 
 
-def _thickness(g, surface, layout, W, D, back, xb, yb, z_face) -> dict:
+def _thickness(g, surface, layout, W, D, back, xb, yb, z_face_max: float) -> dict:
     out = {"nominal_mm": g.thickness, "along": "the optical face's normal", "back": g.back}
     if back is None:
-        out["min_measured_mm"] = float(layout.z_top - z_face.max())
+        out["min_measured_mm"] = float(layout.z_top - z_face_max)
         out["flat_back_z_mm"] = layout.z_top
         return out
     step = g.thickness / 8
@@ -278,15 +361,25 @@ def _export_step(part: Part, path: Path, ex, mesh_volume: float) -> tuple[dict, 
 def _efficiency(design, hf: Heightfield, part: Part) -> dict:
     from pipeline.geometry.efficiency import compare_efficiency
 
-    return compare_efficiency(design, hf, part.smoothed_heightfield,
-                              design.geometry.efficiency_photons, design.ga.seed)
+    from pipeline.geometry.heightmesh import chord_error
+
+    smoothed = part.smoothed_heightfield
+    out = compare_efficiency(design, hf, smoothed, design.geometry.efficiency_photons, design.ga.seed)
+    if "skipped" not in out:
+        out["smoothed"]["traced_as"] = (f"the smoothed surface on the input grid refined {part.trace_refine} x "
+                                        "(the kernel's diagonal split)")
+        out["smoothed"]["grid_vs_smoothed_max_mm"] = chord_error(part.smoothing.surface, smoothed.x,
+                                                                 smoothed.y, smoothed.z)
+    return out
 
 
 def _lip_engagement(part: Part) -> dict:
     """How deep the lip keys into the opening along the perimeter: H - h(edge), mm."""
-    x, y, z = part.face_grid
-    H = part.layout.height
-    edge = np.concatenate([z[0, :], z[-1, :], z[:, 0], z[:, -1]])
+    L = part.layout
+    W, D, H = L.width, L.depth, L.height
+    u = np.linspace(0.0, 1.0, 401)
+    f = part.smoothing.surface
+    edge = np.concatenate([f(u * W, 0 * u), f(u * W, 0 * u + D), f(0 * u, u * D), f(0 * u + W, u * D)])
     depth = H - edge
     return {"min": float(depth.min()), "max": float(depth.max()),
             "note": "the lip's outer faces are flush with the inner wall faces from the optical face up to z = H"}

@@ -13,7 +13,7 @@ def efficiency_checks(result, claims: dict, settings) -> dict:
 
     ``efficiency``: against the optimiser's claim, one-sided -- the part may
     not fall short by more than ``tolerance`` combined standard errors plus
-    ``max_loss``.  ``engines_agree``: against the kernel on the very face the
+    ``max_loss`` times the claim (a relative loss).  ``engines_agree``: against the kernel on the very face the
     part carries (geometry.json's smoothed efficiency), two-sided -- the
     engines (and the export) agree within ``tolerance`` standard errors.
     """
@@ -27,11 +27,11 @@ def efficiency_checks(result, claims: dict, settings) -> dict:
     else:
         z = z_score(eff, err, c["efficiency"], c["stderr"])
         shortfall = c["efficiency"] - eff
-        allowed = tol * math.hypot(err, c["stderr"]) + settings.max_loss
+        allowed = tol * math.hypot(err, c["stderr"]) + settings.max_loss * c["efficiency"]
         out["efficiency"] = {
             "value": z, "limit": -tol, "pass": bool(shortfall <= allowed), "unit": "standard errors",
             "rule": "re-traced minus claimed, in combined standard errors, >= limit "
-                    "(or the shortfall <= max_loss + tolerance standard errors)",
+                    "(or the shortfall <= max_loss x claim + tolerance standard errors)",
             "claim": c, "shortfall": shortfall, "max_loss": settings.max_loss}
     s = claims.get("smoothed")
     if s is None:

@@ -21,9 +21,9 @@ class VerifySettings:
         3.0, positive,
         "allowed difference between re-traced and claimed efficiency, in combined standard errors")
     max_loss: float = setting(
-        0.0, in_range(0.0, 1.0),
-        "efficiency the exported part may lose against the optimiser's claim on top of `tolerance` "
-        "(absolute, e.g. 0.01 for what smoothing may cost)")
+        0.02, in_range(0.0, 1.0),
+        "fraction of the optimiser's claimed efficiency the exported part may lose (what smoothing "
+        "and meshing may cost), on top of `tolerance` standard errors")
     min_wall: float = setting(0.8, positive, "thinnest wall the printer can make, mm")
     max_overhang: float = setting(
         45.0, in_range(0.0, 90.0), "largest overhang (face angle from the vertical) printable without supports, degrees")

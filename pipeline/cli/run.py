@@ -49,6 +49,14 @@ def run(args) -> int:
     return 0
 
 
+def _versus(part: dict, claim: dict) -> str:
+    """How the exported part compares with the optimiser's claim."""
+    if part.get("z") is None or part.get("efficiency") is None or not claim.get("efficiency"):
+        return ""
+    change = 100.0 * (part["efficiency"] - claim["efficiency"]) / claim["efficiency"]
+    return f", {change:+.2f} % ({part['z']:+.1f} sigma) against the optimised surface"
+
+
 def render(s) -> str:
     """The final summary of a run, for the terminal."""
     def eff(d):
@@ -62,8 +70,7 @@ def render(s) -> str:
         f"  initial best        {s.initial_best:.4f} (selection photons, noisy)" if s.initial_best is not None
         else "  initial best        n/a",
         f"  optimised surface   {eff(o)}, generation {o['generation']}, {o['evaluations']} evaluations",
-        f"  exported part       {eff(s.exported)}" + (f", {s.exported['z']:+.2f} sigma from the claim"
-                                                    if s.exported.get("z") is not None else ""),
+        f"  exported part       {eff(s.exported)}" + _versus(s.exported, o),
         f"  verification        {'PASS' if s.verify_pass else 'FAIL: ' + ', '.join(s.failures)}",
         f"  files               {', '.join(s.files)}",
         f"  seconds             " + ", ".join(f"{k} {v:.1f}" for k, v in s.seconds.items()),

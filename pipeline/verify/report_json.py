@@ -22,17 +22,21 @@ def efficiency_checks(result, claims: dict, settings) -> dict:
     out = {}
     c = claims.get("optimiser")
     if c is None:
-        out["efficiency"] = {"value": None, "limit": -tol, "pass": None, "unit": "standard errors",
+        out["efficiency"] = {"value": None, "limit": None, "pass": None, "unit": "fraction of the claim",
                              "rule": "", "skipped": "no claim found (surface.json / geometry.json next to the mesh)"}
     else:
         z = z_score(eff, err, c["efficiency"], c["stderr"])
-        shortfall = c["efficiency"] - eff
-        allowed = tol * math.hypot(err, c["stderr"]) + settings.max_loss * c["efficiency"]
+        claimed = c["efficiency"]
+        allowed = tol * math.hypot(err, c["stderr"]) + settings.max_loss * claimed
+        # value and limit as relative changes, so that "value >= limit" is the rule
+        change = (eff - claimed) / claimed if claimed > 0 else 0.0
+        limit = -allowed / claimed if claimed > 0 else -allowed
         out["efficiency"] = {
-            "value": z, "limit": -tol, "pass": bool(shortfall <= allowed), "unit": "standard errors",
-            "rule": "re-traced minus claimed, in combined standard errors, >= limit "
-                    "(or the shortfall <= max_loss x claim + tolerance standard errors)",
-            "claim": c, "shortfall": shortfall, "max_loss": settings.max_loss}
+            "value": change, "limit": limit, "pass": bool(claimed - eff <= allowed),
+            "unit": "fraction of the claim",
+            "rule": "(re-traced - claimed) / claimed >= -(max_loss + tolerance combined "
+                    "standard errors / claimed)",
+            "z": z, "claim": c, "shortfall": claimed - eff, "max_loss": settings.max_loss}
     s = claims.get("smoothed")
     if s is None:
         out["engines_agree"] = {"value": None, "limit": tol, "pass": None, "unit": "standard errors",
@@ -51,7 +55,7 @@ def verify_document(design, path, fmt: str, mesh, result, claims: dict, checks: 
     """The verify.json document (plain JSON types only)."""
     c = claims.get("optimiser") or {}
     failures = [name for name, ch in checks.items() if ch["pass"] is False]
-    z = checks["efficiency"]["value"]
+    z = checks["efficiency"].get("z")
     return {
         "design": design.name,
         "mesh": str(path),

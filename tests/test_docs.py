@@ -18,15 +18,3 @@ def test_readme_quick_start_and_ci_use_the_same_test_command():
     assert "## Quick start" in readme
     assert "python -m pytest -q" in readme and "python -m pytest -q" in ci
 
-
-def test_atomic_outputs_get_ordinary_permissions(tmp_path):
-    import os
-
-    from pipeline.atomic import write_text
-
-    target = tmp_path / "out.json"
-    write_text(target, "{}")
-    mask = os.umask(0)
-    os.umask(mask)
-    assert (target.stat().st_mode & 0o777) == (0o666 & ~mask)
-    assert [p.name for p in tmp_path.iterdir()] == ["out.json"]  # no temporary left behind

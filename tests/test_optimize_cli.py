@@ -63,7 +63,10 @@ def test_invalid_design_exits_2_naming_file_and_key(tmp_path, capsys):
     assert not out.exists()
 
 
-def test_unreachable_scheduler_exits_2_before_writing(tmp_path, capsys):
+def test_unreachable_scheduler_exits_2_before_writing(tmp_path, capsys, monkeypatch):
+    import pipeline.ga.evaluate
+
+    monkeypatch.setattr(pipeline.ga.evaluate, "CONNECT_TIMEOUT_S", 1.0)
     design = tiny_design(tmp_path)
     out = tmp_path / "out"
     assert main(["optimize", str(design), "--out", str(out), "--quiet",

@@ -150,3 +150,18 @@ def test_committed_designs_pass_their_checks():
     for path in with_reference:
         result = check_design(path)
         assert result.passed, (path.name, result.failures)
+
+
+def test_run_takes_the_optimize_overrides_including_set(tmp_path):
+    import argparse
+
+    from pipeline.cli import common, run as run_cli
+
+    design = tmp_path / "tiny.toml"
+    design.write_text(TINY)
+    parser = argparse.ArgumentParser()
+    run_cli.add_args(parser)
+    args = parser.parse_args([str(design), "--out", str(tmp_path / "o"), "--population", "6",
+                              "--set", "ga.planes=0.5", "--set", "surface.modes=3"])
+    d = common.load_with_overrides(args)
+    assert (d.ga.population, d.ga.planes, d.surface.modes) == (6, 0.5, 3)

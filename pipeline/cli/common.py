@@ -7,12 +7,14 @@ import re
 
 
 def load_with_overrides(args):
-    """The design of `args.design` with the optimize options applied to [ga], validated."""
+    """The design of `args.design` with the optimize options (`--set`, then the
+    named [ga] options) applied, validated."""
     from pipeline.design import load_design
     from pipeline.errors import InputError
-    from pipeline.ga.settings import override
+    from pipeline.ga.settings import override, override_sections
 
     design = load_design(args.design)
+    design = override_sections(design, args.assign)
     design = design.replace(ga=override(
         design.ga, source=args.design, generations=args.generations, population=args.population,
         photons=args.photons, seed=args.seed, optimizer=args.optimizer))

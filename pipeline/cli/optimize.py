@@ -8,7 +8,6 @@ anything is written to DIR (exit 2 and one line otherwise).
 from __future__ import annotations
 
 import argparse
-import re
 
 
 def add_args(p: argparse.ArgumentParser) -> None:
@@ -33,45 +32,19 @@ def add_args(p: argparse.ArgumentParser) -> None:
 def run(args) -> int:
     import sys
 
-    from pipeline.design import load_design
-    from pipeline.errors import InputError
-    from pipeline.ga.settings import override, override_sections
+    from pipeline.cli import common
 
-    design = load_design(args.design)
-    design = override_sections(design, args.assign)
-    design = design.replace(ga=override(
-        design.ga, source=args.design, generations=args.generations, population=args.population,
-        photons=args.photons, seed=args.seed, optimizer=args.optimizer))
-    if args.workers < 1:
-        raise InputError("command line", "--workers", f"must be >= 1, got {args.workers}")
-    if args.scheduler is not None and not re.fullmatch(r"(tcp|tls|inproc|ucx)://\S+", args.scheduler):
-        raise InputError("command line", "--scheduler",
-                         f"expected an address like tcp://HOST:PORT, got {args.scheduler!r}")
+    design = common.load_with_overrides(args)
 
     from pipeline.ga.run import optimize
 
-    total = design.ga.generations
+    kwargs = dict(resume=args.resume, workers=args.workers, scheduler=args.scheduler)
     if args.quiet:
-        result = optimize(design, args.out, resume=args.resume, workers=args.workers,
-                          scheduler=args.scheduler)
-    else:
-        from rich.console import Console
-        from rich.progress import (BarColumn, MofNCompleteColumn, Progress, TextColumn,
-                                   TimeElapsedColumn, TimeRemainingColumn)
-
-        console = Console(stderr=True)
-        with Progress(TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(),
-                      TextColumn("best {task.fields[best]}"), TimeElapsedColumn(),
-                      TextColumn("ETA"), TimeRemainingColumn(), console=console,
-                      transient=False) as bar:
-            task = bar.add_task(f"{design.name} ({design.ga.optimizer})", total=total + 1, best="-")
-
-            def on_generation(record, seconds):
-                bar.update(task, completed=record.generation + 1, best=f"{record.best:.4f}")
-
-            result = optimize(design, args.out, resume=args.resume, workers=args.workers,
-                              scheduler=args.scheduler, on_generation=on_generation)
-        print(f"{design.name}: efficiency {result.efficiency:.4f} +- {result.stderr:.4f} "
-              f"({result.photons} fresh photons), generation {result.generation}, "
-              f"{result.evaluations} evaluations -> {args.out}", file=sys.stderr)
+        optimize(design, args.out, **kwargs)
+        return 0
+    with common.progress(design) as on_generation:
+        result = optimize(design, args.out, on_generation=on_generation, **kwargs)
+    print(f"{design.name}: efficiency {result.efficiency:.4f} +- {result.stderr:.4f} "
+          f"({result.photons} fresh photons), generation {result.generation}, "
+          f"{result.evaluations} evaluations -> {args.out}", file=sys.stderr)
     return 0

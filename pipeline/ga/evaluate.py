@@ -107,6 +107,11 @@ class LocalEvaluator(Evaluator):
             self._pool = None
 
 
+#: Seconds to wait for a Dask scheduler before giving up (a refused connection
+#: is retried until then).
+CONNECT_TIMEOUT_S = 10.0
+
+
 class DaskEvaluator(Evaluator):
     """On an existing dask.distributed cluster at `address` (``tcp://HOST:PORT``).
 
@@ -115,13 +120,13 @@ class DaskEvaluator(Evaluator):
     """
 
     def __init__(self, scene, x, y, photons: int, batches: int, address: str,
-                 timeout: float = 30.0):
+                 timeout: float | None = None):
         super().__init__(scene, x, y, photons, batches)
         try:
             from distributed import Client
         except ImportError as exc:  # pragma: no cover - the dask extra is missing
             raise RuntimeError("--scheduler needs dask.distributed: pip install 'reflector-pipeline[dask]'") from exc
-        self.client = Client(address, timeout=timeout)
+        self.client = Client(address, timeout=CONNECT_TIMEOUT_S if timeout is None else timeout)
         self._scene = self.client.scatter(scene, broadcast=True)
 
     def detected(self, zs, seed):

@@ -471,12 +471,14 @@ def trace_paths(scene: Scene, hf: Heightfield, photons: int, seed: int):
     """
     prepared = prepare(hf)
     key = np.uint64(stream_key(seed))
-    one = np.empty(1, dtype=np.int64)
+    # the dtypes of _trace_many's outputs, so the compiled trace_block is reused
+    outcome = np.empty(1, dtype=np.int8)
+    reflections = np.empty(1, dtype=np.int16)
+    segments = np.empty(1, dtype=np.int32)
     out = []
     for p in range(photons):
         path = np.empty((scene.max_reflections + 3, 3))
-        outcome = np.empty(1, dtype=np.int8)
-        m = trace_block(scene.params, *prepared, key, p, 1, outcome, one, one, path)
+        m = trace_block(scene.params, *prepared, key, p, 1, outcome, reflections, segments, path)
         out.append((path[:m].copy(), int(outcome[0])))
     return out
 

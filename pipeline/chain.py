@@ -11,16 +11,12 @@ their inputs may have changed.
 from __future__ import annotations
 
 import csv
-import json
-import logging
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable
 
 from pipeline.atomic import write_json, write_text
-
-log = logging.getLogger(__name__)
 
 
 @dataclass
@@ -92,7 +88,7 @@ def run_design(design, out_dir, *, resume: bool = False, workers: int = 1,
 
     stage("shape")
     t0 = time.perf_counter()
-    geometry = shape(design, result.surface, out, source=str(out / "surface.npz"))
+    shape(design, result.surface, out, source=str(out / "surface.npz"))
     seconds["shape"] = time.perf_counter() - t0
 
     stage("verify")
@@ -103,12 +99,9 @@ def run_design(design, out_dir, *, resume: bool = False, workers: int = 1,
     if report:
         stage("report")
         t0 = time.perf_counter()
-        try:
-            from pipeline.report import build_report
-        except ImportError:  # the report stage is optional for a run
-            log.warning("report stage not available; report.md not written")
-        else:
-            build_report(design, out)
+        from pipeline.report import build_report
+
+        build_report(design, out)
         seconds["report"] = time.perf_counter() - t0
 
     failures = [name for name, c in checked.get("checks", {}).items() if not c.get("pass")]

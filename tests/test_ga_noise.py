@@ -1,7 +1,6 @@
 """The noise-robust parts of the GA: pooled elites, the one-sided sign test, the
 Legendre chromosome, spheres focused on the detector, and the --set overrides."""
 
-import dataclasses
 
 import numpy as np
 import pytest
@@ -63,7 +62,6 @@ def test_a_child_displaces_only_the_weakest_elite_and_only_when_significant():
     ga.tell(_samples([0.5, 0.9, 0.1, 0.8, 0.2, 0.3]))
     elites = ga.genes[:2].copy()
     # child 2 is better than both elites on average, but wins only 8 of 10 batches: p = 0.055
-    M = 10
     s = _samples([0.90, 0.80, 0.95, 0.1, 0.1, 0.1])
     s[2, :2] = 0.70
     ga.tell(s)

@@ -20,7 +20,6 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 def main(argv: list[str]) -> int:
     import json
 
-    import numpy as np
 
     from make_figures import _initial_best
     from pipeline.ga import history

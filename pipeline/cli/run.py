@@ -73,6 +73,6 @@ def render(s) -> str:
         f"  exported part       {eff(s.exported)}" + _versus(s.exported, o),
         f"  verification        {'PASS' if s.verify_pass else 'FAIL: ' + ', '.join(s.failures)}",
         f"  files               {', '.join(s.files)}",
-        f"  seconds             " + ", ".join(f"{k} {v:.1f}" for k, v in s.seconds.items()),
+        "  seconds             " + ", ".join(f"{k} {v:.1f}" for k, v in s.seconds.items()),
     ]
     return "\n".join(lines)

@@ -23,24 +23,12 @@ import tempfile
 import time
 from pathlib import Path
 
-import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "tests"))
 
-
-def ga_like_surface(design, n: int, seed: int):
-    from pipeline.ga.chromosome import FourierChromosome
-    from pipeline.surface_io import Heightfield
-
-    box = design.box
-    chrom = FourierChromosome(n, n, 8)
-    rng = np.random.default_rng(seed)
-    genes = rng.normal(0.0, 1.0, chrom.size) / (1.0 + chrom.levels) ** 1.5
-    z = chrom.decode(genes)
-    z = 10.0 + 4.0 * (z - z.mean()) / np.abs(z - z.mean()).max()
-    z = np.clip(z, 0.5, box.height)
-    return Heightfield(np.linspace(0, box.width, n), np.linspace(0, box.depth, n), z)
+from helpers import ga_like_surface  # noqa: E402
 
 
 def main() -> int:

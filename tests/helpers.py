@@ -49,6 +49,20 @@ def random_smooth(seed: int, n: int = 64, width: float = 100.0, depth: float = 8
     return Heightfield(x, y, z)
 
 
+def ga_like_surface(design, n: int, seed: int) -> Heightfield:
+    """A GA output's look-alike: 8 x 8 random Fourier modes, 10 +- 4 mm, clipped into (0.5, H]."""
+    from pipeline.ga.chromosome import FourierChromosome
+
+    box = design.box
+    chrom = FourierChromosome(n, n, 8)
+    rng = np.random.default_rng(seed)
+    genes = rng.normal(0.0, 1.0, chrom.size) / (1.0 + chrom.levels) ** 1.5
+    z = chrom.decode(genes)
+    z = 10.0 + 4.0 * (z - z.mean()) / np.abs(z - z.mean()).max()
+    z = np.clip(z, 0.5, box.height)
+    return Heightfield(np.linspace(0, box.width, n), np.linspace(0, box.depth, n), z)
+
+
 MINIMAL_DESIGN = """\
 name = "test-cell"
 

@@ -1,0 +1,191 @@
+"""Tracer 3: Geant4, on the trap's GDML, with the photons of our own stream.
+
+    result = trace_gdml(design, "out/trap.gdml", photons, seed)       # a TraceResult
+    result = trace_geant4(design, heightfield_or_mesh, photons, seed)  # writes the trap.gdml first
+
+The photons' start points and directions are those of every engine
+(`pipeline.trace.sources.sample_photons`: the same seed starts the same
+photons), so Geant4 and the kernel or the mesh engine can be compared photon
+by photon.  Geant4 then applies its own physics: G4OpBoundaryProcess at each
+surface of the GDML, with the REFLECTIVITY and EFFICIENCY written there.
+
+Geant4 runs in worker processes (`pipeline.geant4.worker`), never in this
+one: it allows one run manager per process, keeps global state and prints
+to stdout.  The photons are split into contiguous ranges, one per worker;
+each photon's Geant4 random numbers are seeded from (seed, photon id), so
+the result does not depend on the number of workers.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+from numba import njit
+
+from pipeline.errors import PipelineError
+from pipeline.geant4 import runtime
+from pipeline.trace.result import TraceResult, outcome_counts
+from pipeline.trace.scene import Scene
+from pipeline.trace.sources import sample_photons, stream_key, uniform
+
+log = logging.getLogger(__name__)
+
+#: Draw index of a photon's polarisation angle (Geant4 needs a polarisation;
+#: our engines do not draw one).  Far above every draw of pipeline.trace.sources.
+DRAW_POLARIZATION = 1 << 40
+#: Most worker processes by default (each holds a Geant4 with the whole GDML).
+MAX_WORKERS = 8
+#: Fewest photons worth a worker of its own (a worker costs ~1 s to start).
+PHOTONS_PER_WORKER = 5000
+
+
+class Geant4Failed(PipelineError):
+    """A Geant4 worker failed (exit 1): the message names its log."""
+
+    exit_code = 1
+
+
+@njit(cache=True)
+def _polarisations(key, first, dirs):
+    """A unit vector perpendicular to each direction, at an angle drawn from the stream."""
+    n = dirs.shape[0]
+    out = np.empty((n, 3))
+    for i in range(n):
+        dx, dy, dz = dirs[i, 0], dirs[i, 1], dirs[i, 2]
+        # a unit vector e1 perpendicular to d, then e2 = d x e1
+        if abs(dz) < 0.9:
+            ax, ay, az = -dy, dx, 0.0
+        else:
+            ax, ay, az = 0.0, -dz, dy
+        s = 1.0 / np.sqrt(ax * ax + ay * ay + az * az)
+        ax, ay, az = ax * s, ay * s, az * s
+        bx, by, bz = dy * az - dz * ay, dz * ax - dx * az, dx * ay - dy * ax
+        phi = 2.0 * np.pi * uniform(key, first + i, DRAW_POLARIZATION)
+        c, sn = np.cos(phi), np.sin(phi)
+        out[i, 0], out[i, 1], out[i, 2] = c * ax + sn * bx, c * ay + sn * by, c * az + sn * bz
+    return out
+
+
+def start_photons(scene: Scene, photons: int, seed: int, first_photon: int = 0) -> dict:
+    """Origins (n, 3) mm, directions (n, 3) and polarisations (n, 3) of photons first .. first+n-1."""
+    key = np.uint64(stream_key(seed))
+    origins, dirs = sample_photons(scene.params, key, first_photon, photons)
+    return {"origins": origins, "dirs": dirs, "polarisations": _polarisations(key, first_photon, dirs)}
+
+
+def default_workers(photons: int) -> int:
+    """Workers for a run: one per core (at most MAX_WORKERS), fewer for few photons."""
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+    return max(1, min(cores, MAX_WORKERS, photons // PHOTONS_PER_WORKER))
+
+
+def trace_gdml_photons(design, gdml, photons: int, seed: int, first_photon: int = 0,
+                       workers: int | None = None) -> tuple[TraceResult, dict]:
+    """Trace `photons` photons through the trap in `gdml`; the result and per-photon arrays.
+
+    Returns
+    -------
+    (TraceResult, dict)
+        The dict holds per-photon ``outcome`` (int8, the OUT_* codes of the
+        other engines), ``nref`` (reflections), ``sensor`` (detecting sensor
+        or -1), ``end`` (where it ended, `app.END_NAMES`), ``steps``.
+
+    Raises
+    ------
+    InputError
+        Geant4 (geant4-pybind) is not installed: one line saying what to install.
+    Geant4Failed
+        A worker did not finish (the message names its log).
+    """
+    runtime.require()
+    if photons < 1:
+        raise ValueError(f"expected photons >= 1, got {photons}")
+    gdml = Path(gdml).resolve()
+    scene = Scene.from_design(design)
+    start = time.perf_counter()
+    workers = default_workers(photons) if workers is None else max(1, min(int(workers), photons))
+    edges = np.linspace(0, photons, workers + 1).astype(np.int64)
+    env = runtime.worker_environment()
+    with tempfile.TemporaryDirectory(prefix="pipeline-geant4-") as tmp:
+        tmp = Path(tmp)
+        procs = []
+        for w in range(workers):
+            lo, hi = int(edges[w]), int(edges[w + 1])
+            first = first_photon + lo
+            np.savez(tmp / f"photons{w}.npz", **start_photons(scene, hi - lo, seed, first))
+            req = {"gdml": str(gdml), "photons": str(tmp / f"photons{w}.npz"), "seed": int(seed),
+                   "first_photon": int(first), "max_reflections": int(scene.max_reflections),
+                   "out": str(tmp / f"out{w}.npz")}
+            (tmp / f"request{w}.json").write_text(json.dumps(req), encoding="utf-8")
+            logf = open(tmp / f"worker{w}.log", "wb")
+            procs.append((subprocess.Popen([sys.executable, "-m", "pipeline.geant4.worker",
+                                            str(tmp / f"request{w}.json")],
+                                           stdout=logf, stderr=subprocess.STDOUT, env=env), logf))
+        failed = None
+        for w, (proc, logf) in enumerate(procs):
+            rc = proc.wait()
+            logf.close()
+            if rc != 0 and failed is None:
+                failed = (w, rc)
+        parts = []
+        if failed is None:
+            parts = [dict(np.load(tmp / f"out{w}.npz")) for w in range(workers)]
+        else:
+            w, rc = failed
+            text = (tmp / f"worker{w}.log").read_text(encoding="utf-8", errors="replace")
+            kept = Path(tempfile.gettempdir()) / f"pipeline-geant4-worker-{os.getpid()}.log"
+            kept.write_text(text, encoding="utf-8")
+            last = [line for line in text.splitlines() if line.strip()][-1:] or ["(no output)"]
+            raise Geant4Failed(f"geant4: worker {w} on {gdml} exited {rc}: {last[0].strip()} "
+                               f"(log: {kept})")
+    per_photon = {k: np.concatenate([p[k] for p in parts]) for k in ("outcome", "nref", "sensor", "end", "steps")}
+    counts = outcome_counts(per_photon["outcome"], per_photon["nref"], scene.max_reflections)
+    timings = {"init_s": max(float(p["init_s"]) for p in parts),
+               "beam_s": max(float(p["beam_s"]) for p in parts),
+               "import_s": max(float(p["import_s"]) for p in parts)}
+    result = TraceResult(engine="geant4", photons=int(photons), segments=int(per_photon["steps"].sum()),
+                         seed=int(seed), seconds=time.perf_counter() - start, **counts,
+                         extra={"gdml": str(gdml), "workers": int(workers),
+                                "irregular": int(sum(int(p["irregular"]) for p in parts)),
+                                "geant4_timings_s": timings})
+    return result, per_photon
+
+
+def trace_gdml(design, gdml, photons: int, seed: int, first_photon: int = 0,
+               workers: int | None = None) -> TraceResult:
+    """Trace `photons` photons through the trap in `gdml` (see `trace_gdml_photons`)."""
+    return trace_gdml_photons(design, gdml, photons, seed, first_photon, workers)[0]
+
+
+def write_trap(design, reflector, path) -> Path:
+    """Write the trap.gdml of `design` with `reflector` (a Heightfield or a closed mesh) at `path`."""
+    from pipeline.atomic import write_bytes
+    from pipeline.geometry.gdml import LID_MM, heightfield_solid, trap_gdml
+
+    if hasattr(reflector, "z") and hasattr(reflector, "x"):
+        vertices, faces = heightfield_solid(reflector, design.box.height + LID_MM)
+    else:
+        vertices, faces = np.asarray(reflector.vertices), np.asarray(reflector.faces)
+    write_bytes(path, trap_gdml(design, vertices, faces))
+    return Path(path)
+
+
+def trace_geant4(design, reflector, photons: int, seed: int, first_photon: int = 0,
+                 workers: int | None = None) -> TraceResult:
+    """Trace a heightfield or a closed mesh (box frame, mm) in Geant4, through a trap.gdml of its own.
+
+    The trap.gdml is written to a temporary folder with the same writer
+    `pipeline shape` uses, and Geant4 reads it back.
+    """
+    runtime.require()
+    with tempfile.TemporaryDirectory(prefix="pipeline-trap-") as tmp:
+        gdml = write_trap(design, reflector, Path(tmp) / "trap.gdml")
+        return trace_gdml(design, gdml, photons, seed, first_photon, workers)

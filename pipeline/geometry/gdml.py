@@ -1,0 +1,386 @@
+"""GDML of the reflector and of the whole trap, for Geant4 (standard library only).
+
+    reflector_gdml(design, vertices, faces) -> bytes   # the part, ready to place in a world
+    trap_gdml(design, vertices, faces) -> bytes        # the trap as a runnable world
+
+Both are in the box frame, in mm (DESIGN.md), so a volume placed at the
+origin sits where the design says.  The reflector is one G4TessellatedSolid
+(facets wound outward, closed) with the design's reflectivity as a skin
+surface; the trap adds the cavity medium (the world), the window, the four
+walls and the sensors, each with its own optical surface.
+
+The optics, written once here so that every new property is one more entry:
+every surface is a `dielectric_metal` boundary (the photon never enters the
+solid), `polished` (specular) in the `unified` model, with REFLECTIVITY from
+`[optics] reflectivity`; a sensor has REFLECTIVITY 0 and EFFICIENCY from its
+`efficiency`, so Geant4 counts a detection with that probability.  Property
+tables are flat over `TABLE_EV`; the photons carry `PHOTON_ENERGY_EV`.
+Every name is unique within a file (GDML resolves references by name, and two
+tables both called REFLECTIVITY would collide on read-back).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+#: Photon energy of the traced light, eV: 430 nm, the light an ARAPUCA traps.
+PHOTON_ENERGY_EV = 2.883
+#: Every property table spans this energy range (eV), flat: 200 to 830 nm.
+TABLE_EV = (1.5, 6.2)
+#: Depth of a sensor's volume behind its face, mm (sunk into the wall or window).
+SENSOR_DEPTH_MM = 1.0
+#: Thickness of the window slab under z = 0, mm.
+WINDOW_THICKNESS_MM = 2.0
+#: Lid of a heightfield reflector: its flat top this far above the box, mm.
+LID_MM = 1.0
+#: Free space between the outermost volume and the world's faces, mm.
+WORLD_MARGIN_MM = 10.0
+#: The schema named in the files (what G4GDMLParser writes).
+SCHEMA = "http://service-spi.web.cern.ch/service-spi/app/releases/GDML/schema/gdml.xsd"
+
+#: Logical volume names the Geant4 engine relies on (the fate of a photon that
+#: ends on a volume is its name up to the first "_").
+WORLD, REFLECTOR, WINDOW = "world", "reflector", "window"
+WALLS = ("wall_x0", "wall_x1", "wall_y0", "wall_y1")
+SENSOR_PREFIX = "sensor_"
+
+
+def _num(v: float) -> str:
+    """A float as GDML text: the shortest repr that reads back exactly."""
+    return repr(float(v))
+
+
+@dataclass(frozen=True)
+class Surface:
+    """One optical surface: a G4OpticalSurface and its property table."""
+
+    name: str
+    properties: dict                      # name -> constant value over TABLE_EV
+    model: str = "unified"
+    finish: str = "polished"
+    kind: str = "dielectric_metal"
+    value: float = 0.0                    # sigma_alpha (unified), rad
+
+    def matrices(self) -> list[str]:
+        lo, hi = TABLE_EV
+        return [f'    <matrix name="{self.name}_{p}" coldim="2" '
+                f'values="{_num(lo)}*eV {_num(v)} {_num(hi)}*eV {_num(v)}"/>'
+                for p, v in self.properties.items()]
+
+    def element(self) -> str:
+        props = "".join(f'\n      <property name="{p}" ref="{self.name}_{p}"/>' for p in self.properties)
+        return (f'    <opticalsurface name="{self.name}" model="{self.model}" finish="{self.finish}" '
+                f'type="{self.kind}" value="{_num(self.value)}">{props}\n    </opticalsurface>')
+
+
+@dataclass(frozen=True)
+class Material:
+    """A one-element material; optical properties (RINDEX, ...) as constants."""
+
+    name: str
+    z: int
+    a: float                              # g/mole
+    density: float                        # g/cm3
+    state: str = "solid"
+    properties: dict = field(default_factory=dict)
+
+    def matrices(self) -> list[str]:
+        lo, hi = TABLE_EV
+        return [f'    <matrix name="{self.name}_{p}" coldim="2" '
+                f'values="{_num(lo)}*eV {_num(v)} {_num(hi)}*eV {_num(v)}"/>'
+                for p, v in self.properties.items()]
+
+    def element(self) -> str:
+        props = "".join(f'\n      <property name="{p}" ref="{self.name}_{p}"/>' for p in self.properties)
+        return (f'    <material name="{self.name}" Z="{self.z}" state="{self.state}">{props}\n'
+                f'      <D value="{_num(self.density)}" unit="g/cm3"/>\n'
+                f'      <atom value="{_num(self.a)}"/>\n    </material>')
+
+
+@dataclass(frozen=True)
+class BoxVolume:
+    """An axis-aligned box [lo, hi] (mm), less any notches (boxes) cut out of it."""
+
+    name: str
+    lo: tuple
+    hi: tuple
+    material: str
+    surface: str
+    notches: tuple = ()
+
+
+def medium(design) -> Material:
+    """The cavity medium: the world every photon travels in (vacuum-like, n = 1)."""
+    return Material("cavity_medium", 1, 1.008, 1e-25, "gas", {"RINDEX": 1.0})
+
+
+OPAQUE = Material("opaque_wall", 13, 26.98, 2.699)          # walls, window, sensors: aluminium
+PART = Material("reflector_material", 6, 12.011, 1.25)      # the printed part (PLA-like)
+
+
+def surfaces(design) -> dict[str, Surface]:
+    """Every optical surface of the trap, by the name its skin surfaces use."""
+    r = design.optics.reflectivity
+    out = {
+        "reflector_surface": Surface("reflector_surface", {"REFLECTIVITY": r.reflector}),
+        "wall_surface": Surface("wall_surface", {"REFLECTIVITY": r.walls}),
+        "window_surface": Surface("window_surface", {"REFLECTIVITY": r.window}),
+    }
+    for k, s in enumerate(design_sensors(design)):
+        name = f"{SENSOR_PREFIX}{k}_surface"
+        out[name] = Surface(name, {"REFLECTIVITY": 0.0, "EFFICIENCY": s.efficiency})
+    return out
+
+
+def design_sensors(design) -> tuple:
+    """The design's sensors (`design.sensors` once several exist; else the one `design.sensor`)."""
+    sensors = getattr(design, "sensors", None)
+    return tuple(sensors) if sensors else (design.sensor,)
+
+
+def sensor_box(design, sensor) -> tuple[tuple, tuple]:
+    """(lo, hi) of a sensor's volume: its face flush with the cavity side, sunk SENSOR_DEPTH_MM."""
+    box = design.box
+    (cu, cv), (su, sv) = sensor.center, sensor.size
+    u0, u1, v0, v1 = cu - su / 2, cu + su / 2, cv - sv / 2, cv + sv / 2
+    d = SENSOR_DEPTH_MM
+    return {
+        "window": ((u0, v0, -d), (u1, v1, 0.0)),
+        "x0": ((-d, u0, v0), (0.0, u1, v1)),
+        "x1": ((box.width, u0, v0), (box.width + d, u1, v1)),
+        "y0": ((u0, -d, v0), (u1, 0.0, v1)),
+        "y1": ((u0, box.depth, v0), (u1, box.depth + d, v1)),
+    }[sensor.face]
+
+
+def _notch(design, sensor) -> tuple[tuple, tuple]:
+    """The cut in the wall (or window) that holds a sensor: its box, open towards the cavity.
+
+    It reaches 1 mm into the cavity so that the boolean has no coincident faces.
+    """
+    lo, hi = (list(v) for v in sensor_box(design, sensor))
+    axis, inward = {"window": (2, +1), "x0": (0, +1), "x1": (0, -1), "y0": (1, +1), "y1": (1, -1)}[sensor.face]
+    if inward > 0:
+        hi[axis] += 1.0
+    else:
+        lo[axis] -= 1.0
+    return tuple(lo), tuple(hi)
+
+
+def trap_boxes(design) -> list[BoxVolume]:
+    """Window, walls and sensors of the trap as boxes in the box frame (mm)."""
+    box, t = design.box, design.geometry.wall_thickness
+    W, D, H = box.width, box.depth, box.height
+    spans = {
+        WINDOW: ((-t, -t, -WINDOW_THICKNESS_MM), (W + t, D + t, 0.0)),
+        "wall_x0": ((-t, -t, 0.0), (0.0, D + t, H)),
+        "wall_x1": ((W, -t, 0.0), (W + t, D + t, H)),
+        "wall_y0": ((0.0, -t, 0.0), (W, 0.0, H)),
+        "wall_y1": ((0.0, D, 0.0), (W, D + t, H)),
+    }
+    holder = {"window": WINDOW, "x0": "wall_x0", "x1": "wall_x1", "y0": "wall_y0", "y1": "wall_y1"}
+    sensors = design_sensors(design)
+    out = []
+    for name, (lo, hi) in spans.items():
+        notches = tuple(_notch(design, s) for s in sensors if holder[s.face] == name)
+        surface = "window_surface" if name == WINDOW else "wall_surface"
+        out.append(BoxVolume(name, lo, hi, OPAQUE.name, surface, notches))
+    for k, s in enumerate(sensors):
+        lo, hi = sensor_box(design, s)
+        out.append(BoxVolume(f"{SENSOR_PREFIX}{k}", lo, hi, OPAQUE.name, f"{SENSOR_PREFIX}{k}_surface"))
+    return out
+
+
+def _box_solid(name: str, lo, hi) -> str:
+    size = np.subtract(hi, lo)
+    return f'    <box name="{name}" x="{_num(size[0])}" y="{_num(size[1])}" z="{_num(size[2])}" lunit="mm"/>'
+
+
+def _centre(lo, hi) -> np.ndarray:
+    return 0.5 * (np.asarray(lo, float) + np.asarray(hi, float))
+
+
+def _box_volume_solids(v: BoxVolume) -> tuple[list[str], str]:
+    """The solids of a box volume (with its notches subtracted); returns (xml lines, solid name)."""
+    lines = [_box_solid(f"{v.name}_box", v.lo, v.hi)]
+    current = f"{v.name}_box"
+    c = _centre(v.lo, v.hi)
+    for k, (lo, hi) in enumerate(v.notches):
+        cut = f"{v.name}_notch{k}"
+        lines.append(_box_solid(cut, lo, hi))
+        at = _centre(lo, hi) - c          # the second solid's position in the first's frame
+        result = f"{v.name}_cut{k}"
+        lines.append(f'    <subtraction name="{result}">\n      <first ref="{current}"/>\n'
+                     f'      <second ref="{cut}"/>\n'
+                     f'      <position name="{result}_at" unit="mm" x="{_num(at[0])}" y="{_num(at[1])}" '
+                     f'z="{_num(at[2])}"/>\n    </subtraction>')
+        current = result
+    return lines, current
+
+
+def closed_outward(vertices: np.ndarray, faces: np.ndarray, source: str = "reflector") -> np.ndarray:
+    """Faces of a closed, consistently wound triangle mesh, wound outward (positive signed volume).
+
+    Raises
+    ------
+    ValueError
+        The mesh is not closed (an edge not shared by exactly two faces), its
+        winding is inconsistent, or it has no volume.
+    """
+    faces = np.asarray(faces, dtype=np.int64)
+    v = np.asarray(vertices, dtype=np.float64)
+    directed = np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]])
+    _, counts = np.unique(np.sort(directed, axis=1), axis=0, return_counts=True)
+    if (counts != 2).any():
+        raise ValueError(f"{source}: not a closed solid ({int((counts != 2).sum())} edges "
+                         "not shared by exactly two faces)")
+    if len(np.unique(directed, axis=0)) != len(directed):
+        raise ValueError(f"{source}: faces not wound consistently (an edge runs the same way in two faces)")
+    tri = v[faces]
+    volume = np.einsum("ij,ij->i", tri[:, 0], np.cross(tri[:, 1], tri[:, 2])).sum() / 6.0
+    if abs(volume) <= 0.0:
+        raise ValueError(f"{source}: encloses no volume")
+    return faces if volume > 0 else faces[:, ::-1]
+
+
+def _tessellated(name: str, vertices: np.ndarray, faces: np.ndarray) -> tuple[list[str], list[str]]:
+    """(define lines: one position per vertex, solid lines: the tessellated solid)."""
+    used, inverse = np.unique(np.asarray(faces, np.int64).ravel(), return_inverse=True)
+    v = np.asarray(vertices, np.float64)[used]
+    f = inverse.reshape(-1, 3)
+    defines = [f'    <position name="{name}_v{k}" unit="mm" x="{x!r}" y="{y!r}" z="{z!r}"/>'
+               for k, (x, y, z) in enumerate(v.tolist())]
+    solid = [f'    <tessellated name="{name}" aunit="deg" lunit="mm">']
+    solid += [f'      <triangular vertex1="{name}_v{a}" vertex2="{name}_v{b}" vertex3="{name}_v{c}" '
+              'type="ABSOLUTE"/>' for a, b, c in f.tolist()]
+    solid.append("    </tessellated>")
+    return defines, solid
+
+
+def _world_half(extent_lo: np.ndarray, extent_hi: np.ndarray) -> np.ndarray:
+    return np.maximum(np.abs(extent_lo), np.abs(extent_hi)) + WORLD_MARGIN_MM
+
+
+def _document(defines, materials, solids, volumes, skins, world: str, comment: str) -> bytes:
+    parts = ['<?xml version="1.0" encoding="UTF-8"?>',
+             f"<!-- {comment} -->",
+             f'<gdml xmlns:xsi="http://www.w3.org/2001/XMLSchema-instance" '
+             f'xsi:noNamespaceSchemaLocation="{SCHEMA}">',
+             "  <define>", *defines, "  </define>",
+             "  <materials>", *materials, "  </materials>",
+             "  <solids>", *solids, "  </solids>",
+             "  <structure>", *volumes, *skins, "  </structure>",
+             f'  <setup name="Default" version="1.0">\n    <world ref="{world}"/>\n  </setup>',
+             "</gdml>", ""]
+    return "\n".join(parts).encode("utf-8")
+
+
+def _volume(name: str, material: str, solid: str, children: list[str] = ()) -> str:
+    inner = "".join(children)
+    return (f'    <volume name="{name}">\n      <materialref ref="{material}"/>\n'
+            f'      <solidref ref="{solid}"/>{inner}\n    </volume>')
+
+
+def _physvol(name: str, volume: str, at=None) -> str:
+    pos = ""
+    if at is not None and np.any(np.asarray(at) != 0.0):
+        pos = (f'\n        <position name="{name}_at" unit="mm" x="{_num(at[0])}" y="{_num(at[1])}" '
+               f'z="{_num(at[2])}"/>')
+    return f'\n      <physvol name="{name}">\n        <volumeref ref="{volume}"/>{pos}\n      </physvol>'
+
+
+def _skin(volume: str, surface: str) -> str:
+    return (f'    <skinsurface name="{volume}_skin" surfaceproperty="{surface}">\n'
+            f'      <volumeref ref="{volume}"/>\n    </skinsurface>')
+
+
+def _header(design, what: str) -> str:
+    r = design.optics.reflectivity
+    return (f"{what} of design '{design.name}', written by reflector-pipeline. Box frame, mm: window z = 0, "
+            f"x in [0, {design.box.width:g}], y in [0, {design.box.depth:g}], walls to z = {design.box.height:g}. "
+            f"Specular (unified, polished, dielectric_metal) surfaces, REFLECTIVITY reflector {r.reflector:g}, "
+            f"walls {r.walls:g}, window {r.window:g}; photons of {PHOTON_ENERGY_EV} eV")
+
+
+def reflector_gdml(design, vertices: np.ndarray, faces: np.ndarray) -> bytes:
+    """The part as GDML: logical volume "reflector" (a G4TessellatedSolid) with its skin surface.
+
+    The setup's world is a box of the cavity medium holding the part at the
+    origin; a user takes `parser.GetVolume("reflector")` and places it in their
+    own world at the box frame's origin.
+    """
+    faces = closed_outward(vertices, faces)
+    surf = surfaces(design)["reflector_surface"]
+    med = medium(design)
+    defines, tess = _tessellated("reflector_solid", vertices, faces)
+    v = np.asarray(vertices, np.float64)[np.unique(faces)]
+    half = _world_half(v.min(axis=0), v.max(axis=0))
+    solids = [surf.element(), *tess, _box_solid("world_box", -half, half)]
+    volumes = [_volume(REFLECTOR, PART.name, "reflector_solid"),
+               _volume(WORLD, med.name, "world_box", [_physvol("reflector_pv", REFLECTOR)])]
+    return _document(surf.matrices() + med.matrices() + defines, [med.element(), PART.element()],
+                     solids, volumes, [_skin(REFLECTOR, surf.name)], WORLD,
+                     _header(design, "The reflector part"))
+
+
+def trap_gdml(design, vertices: np.ndarray, faces: np.ndarray) -> bytes:
+    """The whole trap as GDML: the world of cavity medium, window, walls, sensors and the reflector.
+
+    `vertices`, `faces`: the reflector as a closed triangle mesh in the box frame (mm).
+    """
+    faces = closed_outward(vertices, faces)
+    surf = surfaces(design)
+    med = medium(design)
+    boxes = trap_boxes(design)
+    defines = [m for s in surf.values() for m in s.matrices()] + med.matrices()
+    solids = [s.element() for s in surf.values()]
+    volumes, children, skins = [], [], []
+    lo = np.full(3, np.inf)
+    hi = -lo
+    for b in boxes:
+        lines, solid = _box_volume_solids(b)
+        solids += lines
+        volumes.append(_volume(b.name, b.material, solid))
+        children.append(_physvol(f"{b.name}_pv", b.name, _centre(b.lo, b.hi)))
+        skins.append(_skin(b.name, b.surface))
+        lo, hi = np.minimum(lo, b.lo), np.maximum(hi, b.hi)
+    tess_defines, tess = _tessellated("reflector_solid", vertices, faces)
+    defines += tess_defines
+    solids += tess
+    volumes.append(_volume(REFLECTOR, PART.name, "reflector_solid"))
+    children.append(_physvol("reflector_pv", REFLECTOR))
+    skins.append(_skin(REFLECTOR, "reflector_surface"))
+    v = np.asarray(vertices, np.float64)[np.unique(faces)]
+    half = _world_half(np.minimum(lo, v.min(axis=0)), np.maximum(hi, v.max(axis=0)))
+    solids.append(_box_solid("world_box", -half, half))
+    volumes.append(_volume(WORLD, med.name, "world_box", children))
+    return _document(defines, [med.element(), OPAQUE.element(), PART.element()], solids, volumes,
+                     skins, WORLD, _header(design, "The photon trap"))
+
+
+def heightfield_solid(hf, lid_z: float) -> tuple[np.ndarray, np.ndarray]:
+    """A heightfield reflector as a closed solid: the surface, a flat lid at `lid_z`, four sides.
+
+    The optical face is the kernel's triangulation (`pipeline.trace.surface_mesh`),
+    so Geant4 traces exactly the surface the kernel does.  Returns vertices
+    (2 * ny * nx, 3) and faces wound outward.
+    """
+    from pipeline.trace.surface_mesh import heightfield_triangles
+
+    verts, face_tris = heightfield_triangles(hf)       # normals down: outward for the solid below the lid
+    nx, ny = len(hf.x), len(hf.y)
+    n = nx * ny
+    lid = verts.copy()
+    lid[:, 2] = lid_z
+    lid_tris = face_tris[:, ::-1] + n                   # normals up
+    idx = np.arange(n).reshape(ny, nx)
+    sides = []
+    for ring in (idx[0, :], idx[:, -1], idx[-1, ::-1], idx[::-1, 0]):   # counter-clockwise from above
+        a, b = ring[:-1], ring[1:]
+        # the quad a, b (face) and b + n, a + n (lid), wound so its normal points out of the box
+        sides.append(np.column_stack([a, b, b + n]))
+        sides.append(np.column_stack([a, b + n, a + n]))
+    faces = np.concatenate([face_tris, lid_tris, *sides])
+    return np.concatenate([verts, lid]), closed_outward(np.concatenate([verts, lid]), faces, "heightfield")

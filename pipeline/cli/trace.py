@@ -3,6 +3,9 @@
 The kernel traces heightfields (`--surface`, `--flat`); the Embree mesh engine
 traces any mesh (`--mesh`) and, with `--engine mesh`, a heightfield turned
 into its triangle mesh, so the two engines can be compared on one surface.
+`--engine geant4` traces the same photons in Geant4, through a trap.gdml
+written from the design and the reflector (a closed mesh, or the heightfield
+closed by a lid), exactly as `pipeline shape` writes it.
 """
 
 from __future__ import annotations
@@ -24,8 +27,9 @@ def add_args(p: argparse.ArgumentParser) -> None:
                    help=f"photons to generate (default {DEFAULT_PHOTONS})")
     p.add_argument("--seed", type=int, default=DEFAULT_SEED, metavar="S",
                    help=f"the photon stream's seed (default {DEFAULT_SEED})")
-    p.add_argument("--engine", choices=("kernel", "mesh"),
-                   help="kernel (heightfields, default) or mesh (Embree; the only one for --mesh)")
+    p.add_argument("--engine", choices=("kernel", "mesh", "geant4"),
+                   help="kernel (heightfields, default), mesh (Embree; the default for --mesh) or "
+                        "geant4 (needs the geant4 extra; a closed --mesh)")
     p.add_argument("--json", action="store_true", help="print one JSON object instead of a summary")
 
 
@@ -43,6 +47,10 @@ def run(args) -> int:
     engine = args.engine or ("mesh" if args.mesh else "kernel")
     if args.mesh and engine == "kernel":
         raise InputError("command line", "--engine", "the kernel traces heightfields only; use --engine mesh with --mesh")
+    if engine == "geant4":
+        from pipeline.geant4 import runtime
+
+        runtime.require()
 
     from pipeline.trace.scene import Scene
 
@@ -69,6 +77,8 @@ def run(args) -> int:
         from pipeline.trace.kernel import trace_heightfield
 
         result = trace_heightfield(scene, hf, args.photons, args.seed)
+    elif engine == "geant4":
+        result = _trace_geant4(design, mesh if mesh is not None else hf, source, args)
     else:
         from pipeline.trace.mesh import MeshScene, trace_mesh
         from pipeline.trace.surface_mesh import heightfield_triangles
@@ -87,6 +97,23 @@ def run(args) -> int:
     else:
         print(summary(out, design))
     return 0
+
+
+def _trace_geant4(design, reflector, source: str, args):
+    import tempfile
+    from pathlib import Path
+
+    from pipeline.errors import InputError
+    from pipeline.geant4.engine import trace_gdml, write_trap
+
+    with tempfile.TemporaryDirectory(prefix="pipeline-trap-") as tmp:
+        try:
+            gdml = write_trap(design, reflector, Path(tmp) / "trap.gdml")
+        except ValueError as exc:    # a G4TessellatedSolid must be a closed solid
+            raise InputError(source, None, f"geant4 traces closed solids only: {exc}") from None
+        result = trace_gdml(design, gdml, args.photons, args.seed)
+    result.extra["gdml"] = None      # a temporary: `pipeline shape` writes the one to keep
+    return result
 
 
 def summary(r: dict, design) -> str:

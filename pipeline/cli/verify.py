@@ -1,6 +1,7 @@
 """`pipeline verify DESIGN --mesh M [--photons N] [--seed S] [--out DIR] [--json]`.
 
-Re-traces the exported part (STL, 3MF, ... or STEP) with the mesh engine,
+Re-traces the exported part (STL, 3MF, ... or STEP) with the mesh engine
+(or Geant4, `--engine geant4`: the trap.gdml next to the part),
 compares it with the claim next to it, runs the printability checks and
 writes verify.json next to the mesh (or under --out).  Exit 0 when every
 check passes, 1 when one fails (each named on stderr), 2 on bad input.
@@ -21,6 +22,8 @@ def add_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--seed", type=int, metavar="S", help="re-trace seed (default: [verify] seed)")
     p.add_argument("--claim", metavar="JSON",
                    help="surface.json or geometry.json with the claim (default: the ones next to the mesh)")
+    p.add_argument("--engine", choices=("mesh", "geant4"), default="mesh",
+                   help="re-trace with the mesh engine (Embree, default) or Geant4 (needs the geant4 extra)")
     p.add_argument("--out", metavar="DIR", help="write verify.json here (default: next to the mesh)")
     p.add_argument("--json", action="store_true", help="print one JSON object instead of a summary")
 
@@ -31,7 +34,8 @@ def run(args) -> int:
     from pipeline.verify.stage import verify
 
     design = load_design(args.design)
-    doc = verify(design, args.mesh, args.photons, args.seed, claim=args.claim, out_dir=args.out)
+    doc = verify(design, args.mesh, args.photons, args.seed, claim=args.claim, out_dir=args.out,
+                 engine=args.engine)
     if args.json:
         print(json.dumps(doc))
     else:

@@ -209,7 +209,9 @@ def _end_codes(world) -> dict:
             kind = "sensor"
         elif name.startswith("wall"):
             kind = "walls"
-        elif name in ("reflector", "window"):
+        elif name.startswith("reflector"):       # one part, or the tiles of a heightfield
+            kind = "reflector"
+        elif name == "window":
             kind = name
         else:
             continue

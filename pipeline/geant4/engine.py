@@ -168,13 +168,13 @@ def trace_gdml(design, gdml, photons: int, seed: int, first_photon: int = 0,
 def write_trap(design, reflector, path) -> Path:
     """Write the trap.gdml of `design` with `reflector` (a Heightfield or a closed mesh) at `path`."""
     from pipeline.atomic import write_bytes
-    from pipeline.geometry.gdml import LID_MM, heightfield_solid, trap_gdml
+    from pipeline.geometry.gdml import heightfield_trap_gdml, trap_gdml
 
     if hasattr(reflector, "z") and hasattr(reflector, "x"):
-        vertices, faces = heightfield_solid(reflector, design.box.height + LID_MM)
+        data = heightfield_trap_gdml(design, reflector)
     else:
-        vertices, faces = np.asarray(reflector.vertices), np.asarray(reflector.faces)
-    write_bytes(path, trap_gdml(design, vertices, faces))
+        data = trap_gdml(design, np.asarray(reflector.vertices), np.asarray(reflector.faces))
+    write_bytes(path, data)
     return Path(path)
 
 

@@ -35,6 +35,11 @@ SENSOR_DEPTH_MM = 1.0
 WINDOW_THICKNESS_MM = 2.0
 #: Lid of a heightfield reflector: its flat top this far above the box, mm.
 LID_MM = 1.0
+#: Facets per reflector tile in trap.gdml: Geant4 11.4's G4TessellatedSolid walks
+#: its voxels to find where a ray enters, ~0.1 ms per step on one solid of
+#: 16,000 facets, ~30 times less on tiles of this size (docs/geant4.md).
+TILE_FACETS = 1000
+MAX_TILES_PER_AXIS = 16
 #: Free space between the outermost volume and the world's faces, mm.
 WORLD_MARGIN_MM = 10.0
 #: The schema named in the files (what G4GDMLParser writes).
@@ -250,7 +255,11 @@ def _tessellated(name: str, vertices: np.ndarray, faces: np.ndarray) -> tuple[li
     used, inverse = np.unique(np.asarray(faces, np.int64).ravel(), return_inverse=True)
     v = np.asarray(vertices, np.float64)[used]
     f = inverse.reshape(-1, 3)
-    defines = [f'    <position name="{name}_v{k}" unit="mm" x="{x!r}" y="{y!r}" z="{z!r}"/>'
+    # Coordinates that are float32 values (a mesh from manifold3d or an STL) are
+    # exact in 9 significant digits; anything else gets the exact float64 repr.
+    exact32 = bool(np.all(v.astype(np.float32).astype(np.float64) == v))
+    text = (lambda c: f"{c:.9g}") if exact32 else repr
+    defines = [f'    <position name="{name}_v{k}" unit="mm" x="{text(x)}" y="{text(y)}" z="{text(z)}"/>'
                for k, (x, y, z) in enumerate(v.tolist())]
     solid = [f'    <tessellated name="{name}" aunit="deg" lunit="mm">']
     solid += [f'      <triangular vertex1="{name}_v{a}" vertex2="{name}_v{b}" vertex3="{name}_v{c}" '
@@ -325,12 +334,70 @@ def reflector_gdml(design, vertices: np.ndarray, faces: np.ndarray) -> bytes:
                      _header(design, "The reflector part"))
 
 
-def trap_gdml(design, vertices: np.ndarray, faces: np.ndarray) -> bytes:
+def trap_gdml(design, vertices: np.ndarray, faces: np.ndarray, tiles: bool = True) -> bytes:
     """The whole trap as GDML: the world of cavity medium, window, walls, sensors and the reflector.
 
     `vertices`, `faces`: the reflector as a closed triangle mesh in the box frame (mm).
+    With `tiles` (default) the part is cut by vertical planes into closed
+    pieces of about `TILE_FACETS` facets (logical volumes "reflector_0", ...),
+    which together are the part; else one G4TessellatedSolid ("reflector").
     """
+    if not tiles:
+        return _trap(design, [(REFLECTOR, vertices, faces)], "The photon trap")
+    pieces = [(f"{REFLECTOR}_{k}", v, f) for k, (v, f) in enumerate(mesh_tiles(vertices, faces))]
+    return _trap(design, pieces, "The photon trap (the reflector part cut into tiles)")
+
+
+def mesh_tiles(vertices: np.ndarray, faces: np.ndarray, per_tile: int | None = None) -> list:
+    """A closed mesh cut by vertical planes on an even x-y grid into closed pieces (manifold3d).
+
+    Returns [(vertices (n, 3) float64, faces (m, 3) int64), ...], each piece
+    a closed solid, together the input.  The grid has ceil(sqrt(faces / per_tile))
+    columns and rows, at most `MAX_TILES_PER_AXIS`.
+    """
+    import manifold3d as m3d
+
+    per_tile = per_tile or TILE_FACETS
     faces = closed_outward(vertices, faces)
+    k = int(min(MAX_TILES_PER_AXIS, max(1, np.ceil(np.sqrt(len(faces) / per_tile)))))
+    if k == 1:
+        return [(np.asarray(vertices, np.float64), faces)]
+    solid = m3d.Manifold(m3d.Mesh(vert_properties=np.asarray(vertices, np.float32),
+                                  tri_verts=np.asarray(faces, np.uint32)))
+    v = np.asarray(vertices, np.float64)
+    lo, hi = v.min(axis=0) - 1.0, v.max(axis=0) + 1.0
+    xs, ys = np.linspace(lo[0], hi[0], k + 1), np.linspace(lo[1], hi[1], k + 1)
+    pieces = []
+    for a in range(k):
+        for b in range(k):
+            cell = m3d.Manifold.cube([xs[a + 1] - xs[a], ys[b + 1] - ys[b], hi[2] - lo[2]])
+            piece = (solid ^ cell.translate([xs[a], ys[b], lo[2]])).to_mesh()
+            if len(piece.tri_verts):
+                pieces.append((np.asarray(piece.vert_properties[:, :3], np.float64),
+                               np.asarray(piece.tri_verts, np.int64)))
+    return pieces
+
+
+def heightfield_trap_gdml(design, hf, tile_cells: int = 8) -> bytes:
+    """The trap with a heightfield reflector, closed by a lid at box.height + LID_MM.
+
+    The reflector is cut into tiles of `tile_cells` x `tile_cells` grid cells,
+    each a closed G4TessellatedSolid (logical volumes "reflector_0", ...), each
+    with the kernel's triangulation (see `TILE_FACETS` for why tiles).
+    """
+    lid = design.box.height + LID_MM
+    pieces = []
+    nx, ny = len(hf.x), len(hf.y)
+    for j0 in range(0, ny - 1, tile_cells):
+        for i0 in range(0, nx - 1, tile_cells):
+            j1, i1 = min(j0 + tile_cells, ny - 1), min(i0 + tile_cells, nx - 1)
+            sub = type(hf)(hf.x[i0:i1 + 1], hf.y[j0:j1 + 1], hf.z[j0:j1 + 1, i0:i1 + 1])
+            v, f = heightfield_solid(sub, lid)
+            pieces.append((f"{REFLECTOR}_{len(pieces)}", v, f))
+    return _trap(design, pieces, "The photon trap (heightfield reflector in tiles)")
+
+
+def _trap(design, pieces, what: str) -> bytes:
     surf = surfaces(design)
     med = medium(design)
     boxes = trap_boxes(design)
@@ -346,18 +413,20 @@ def trap_gdml(design, vertices: np.ndarray, faces: np.ndarray) -> bytes:
         children.append(_physvol(f"{b.name}_pv", b.name, _centre(b.lo, b.hi)))
         skins.append(_skin(b.name, b.surface))
         lo, hi = np.minimum(lo, b.lo), np.maximum(hi, b.hi)
-    tess_defines, tess = _tessellated("reflector_solid", vertices, faces)
-    defines += tess_defines
-    solids += tess
-    volumes.append(_volume(REFLECTOR, PART.name, "reflector_solid"))
-    children.append(_physvol("reflector_pv", REFLECTOR))
-    skins.append(_skin(REFLECTOR, "reflector_surface"))
-    v = np.asarray(vertices, np.float64)[np.unique(faces)]
-    half = _world_half(np.minimum(lo, v.min(axis=0)), np.maximum(hi, v.max(axis=0)))
-    solids.append(_box_solid("world_box", -half, half))
+    for name, vertices, faces in pieces:
+        faces = closed_outward(vertices, faces, name)
+        tess_defines, tess = _tessellated(f"{name}_solid", vertices, faces)
+        defines += tess_defines
+        solids += tess
+        volumes.append(_volume(name, PART.name, f"{name}_solid"))
+        children.append(_physvol(f"{name}_pv", name))
+        skins.append(_skin(name, "reflector_surface"))
+        v = np.asarray(vertices, np.float64)[np.unique(faces)]
+        lo, hi = np.minimum(lo, v.min(axis=0)), np.maximum(hi, v.max(axis=0))
+    solids.append(_box_solid("world_box", -_world_half(lo, hi), _world_half(lo, hi)))
     volumes.append(_volume(WORLD, med.name, "world_box", children))
     return _document(defines, [med.element(), OPAQUE.element(), PART.element()], solids, volumes,
-                     skins, WORLD, _header(design, "The photon trap"))
+                     skins, WORLD, _header(design, what))
 
 
 def heightfield_solid(hf, lid_z: float) -> tuple[np.ndarray, np.ndarray]:
@@ -384,3 +453,28 @@ def heightfield_solid(hf, lid_z: float) -> tuple[np.ndarray, np.ndarray]:
         sides.append(np.column_stack([a, b + n, a + n]))
     faces = np.concatenate([face_tris, lid_tris, *sides])
     return np.concatenate([verts, lid]), closed_outward(np.concatenate([verts, lid]), faces, "heightfield")
+
+
+def surface_tables(path) -> dict[str, float]:
+    """The optical-surface property constants of a GDML this module wrote: "surface_PROPERTY" -> value.
+
+    Reads only the file's head (the matrices come first), so it is cheap on a
+    large trap.gdml; used to tell whether a trap.gdml still carries a design's optics.
+    """
+    import re
+
+    pattern = re.compile(r'<matrix name="([A-Za-z0-9_]+_surface_[A-Z]+)" coldim="2" values="\S+ (\S+) ')
+    out = {}
+    with open(path, encoding="utf-8", errors="replace") as fh:
+        for line in fh:
+            if "<materials>" in line:
+                break
+            m = pattern.search(line)
+            if m:
+                out[m.group(1)] = float(m.group(2))
+    return out
+
+
+def design_tables(design) -> dict[str, float]:
+    """What `surface_tables` reads back from a trap.gdml written for `design`."""
+    return {f"{s.name}_{p}": float(v) for s in surfaces(design).values() for p, v in s.properties.items()}

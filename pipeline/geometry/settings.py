@@ -118,5 +118,7 @@ class ExportSettings:
     threemf: bool = setting(True, None, "write reflector.3mf (box frame)")
     step: bool = setting(True, None, "write reflector.step (B-spline optical face, box frame)")
     print_stl: bool = setting(True, None, "write reflector-print.stl, oriented for printing (transform in geometry.json)")
+    gdml: bool = setting(True, None, "write reflector.gdml (the part for Geant4) and trap.gdml (the whole trap, "
+                                     "a runnable Geant4 world; docs/geant4.md)")
     step_volume_tolerance: float = setting(
         0.01, in_range(0.0, 1.0, open_lo=True), "largest relative STEP vs STL volume difference (checked)")

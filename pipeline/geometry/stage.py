@@ -41,7 +41,9 @@ TRACE_REFINE_MAX = 8
 DEPARTURE_RAYS = 4000
 
 FILES = {"stl": "reflector.stl", "threemf": "reflector.3mf", "step": "reflector.step",
-         "print_stl": "reflector-print.stl"}
+         "print_stl": "reflector-print.stl", "gdml": "reflector.gdml", "trap_gdml": "trap.gdml"}
+#: The `[export]` switch of each output (its own key unless named here).
+SWITCH = {"trap_gdml": "gdml"}
 
 
 @dataclass(frozen=True)
@@ -271,7 +273,8 @@ def shape(design, hf: Heightfield, out_dir, source: str = "<surface>") -> dict:
     """Smooth, build, check and export the part; return what geometry.json holds.
 
     Writes, under out_dir, the files enabled in `design.export` (reflector.stl,
-    reflector.3mf, reflector.step, reflector-print.stl) and geometry.json.
+    reflector.3mf, reflector.step, reflector-print.stl, reflector.gdml and
+    trap.gdml) and geometry.json.
     Nothing is written when an error is raised.
     """
     from pipeline.geometry import export_mesh
@@ -297,6 +300,13 @@ def shape(design, hf: Heightfield, out_dir, source: str = "<surface>") -> dict:
         printed = export_mesh.transformed(mesh, T)
         blobs["print_stl"] = export_mesh.stl_bytes(printed)
     timings["print_stl_s"] = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    if ex.gdml:
+        from pipeline.geometry import gdml
+
+        blobs["gdml"] = gdml.reflector_gdml(design, mesh.vertices, mesh.faces)
+        blobs["trap_gdml"] = gdml.trap_gdml(design, mesh.vertices, mesh.faces)
+    timings["gdml_s"] = time.perf_counter() - t0
 
     hf_valid = validate_heightfield(hf, design.box.width, design.box.depth, design.box.height, source)
     info = {
@@ -326,7 +336,7 @@ def shape(design, hf: Heightfield, out_dir, source: str = "<surface>") -> dict:
         # geometry.json last (it was entered first)
         tmp_json = stack.enter_context(atomic_path(out_dir / "geometry.json"))
         tmp = {k: stack.enter_context(atomic_path(out_dir / FILES[k])) for k in FILES
-               if getattr(ex, k)}
+               if getattr(ex, SWITCH.get(k, k))}
         for k, data in blobs.items():
             tmp[k].write_bytes(data)
         if ex.step:

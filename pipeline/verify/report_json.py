@@ -7,6 +7,9 @@ import math
 
 from pipeline.verify.claims import z_score
 
+#: verify.json's `engine`, by TraceResult.engine.
+ENGINE_NAMES = {"mesh": "mesh (Embree)", "geant4": "geant4"}
+
 
 def efficiency_checks(result, claims: dict, settings) -> dict:
     """The re-traced efficiency against the claims, as checks.
@@ -45,7 +48,8 @@ def efficiency_checks(result, claims: dict, settings) -> dict:
         z = z_score(eff, err, s["efficiency"], s["stderr"])
         out["engines_agree"] = {
             "value": z, "limit": tol, "pass": bool(abs(z) <= tol), "unit": "standard errors",
-            "rule": "|mesh engine on the part - kernel on its optical face| in combined standard errors <= limit",
+            "rule": f"|{result.engine} engine on the part - kernel on its optical face| in combined "
+                    "standard errors <= limit",
             "claim": s}
     return out
 
@@ -65,7 +69,7 @@ def verify_document(design, path, fmt: str, mesh, result, claims: dict, checks: 
         "stderr": result.stderr,
         "photons": int(result.photons),
         "seed": int(result.seed),
-        "engine": "mesh (Embree)",
+        "engine": ENGINE_NAMES.get(result.engine, result.engine),
         "detected": int(result.detected),
         "absorbed": int(result.absorbed),
         "lost_limit": int(result.lost_limit),
@@ -131,7 +135,7 @@ def summary(doc: dict) -> str:
     """A readable multi-line summary of a verify.json document."""
     lines = [f"{doc['design']}: verify {doc['mesh']} ({doc['format']}, {doc['part']['triangles']} triangles)"]
     lines.append(f"  efficiency  {doc['efficiency']:.5f} +- {doc['stderr']:.5f}  "
-                 f"({doc['photons']} photons, seed {doc['seed']}, mesh engine)")
+                 f"({doc['photons']} photons, seed {doc['seed']}, engine {doc['engine']})")
     if doc["claimed_efficiency"] is not None:
         lines.append(f"  claimed     {doc['claimed_efficiency']:.5f} +- {doc['claimed_stderr']:.5f}  "
                      f"({doc['claimed_photons']} photons, {doc['claim_source']});  z = {doc['z']:+.2f}")

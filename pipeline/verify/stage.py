@@ -107,7 +107,7 @@ def printability_checks(design, mesh, folder: Path, geometry: dict | None) -> di
 
 def verify(design, mesh_path, photons: int | None = None, seed: int | None = None, *,
            claim: str | Path | None = None, out_dir: str | Path | None = None,
-           write: bool = True) -> dict:
+           write: bool = True, engine: str = "mesh") -> dict:
     """Re-trace an exported part, check it is printable; return (and write) verify.json.
 
     Parameters
@@ -124,6 +124,9 @@ def verify(design, mesh_path, photons: int | None = None, seed: int | None = Non
         Where verify.json goes (default: next to the mesh).
     write : bool
         Write verify.json (atomically).
+    engine : str
+        "mesh" (Embree, default) or "geant4" (the trap.gdml next to the part
+        when it is that part's, else one written from it; docs/geant4.md).
 
     Returns
     -------
@@ -144,6 +147,10 @@ def verify(design, mesh_path, photons: int | None = None, seed: int | None = Non
         raise InputError("command line", "--photons", f"must be >= 1, got {photons}")
     if seed < 0:
         raise InputError("command line", "--seed", f"must be >= 0, got {seed}")
+    if engine == "geant4":
+        from pipeline.geant4 import runtime
+
+        runtime.require()   # before any work: one line saying what to install
     path = Path(mesh_path)
     folder = path.parent
     timings = {}
@@ -161,11 +168,13 @@ def verify(design, mesh_path, photons: int | None = None, seed: int | None = Non
     t0 = time.perf_counter()
     from pipeline.verify.retrace import retrace
 
-    result = retrace(design, mesh, photons, seed)
+    result = retrace(design, mesh, photons, seed, engine, path)
     timings["retrace_s"] = time.perf_counter() - t0
     checks = efficiency_checks(result, claims, v) | checks
 
     doc = verify_document(design, path, fmt, mesh, result, claims, checks, timings)
+    if engine == "geant4":
+        doc["gdml"] = {"file": result.extra.get("gdml"), "source": result.extra.get("gdml_source")}
     if write:
         target = Path(out_dir) if out_dir is not None else folder
         write_json(target / "verify.json", doc)

@@ -231,3 +231,20 @@ def test_surface_tables_read_back(shaped):
     other = dataclasses.replace(cell().optics.reflectivity, walls=0.5)
     assert gdml.design_tables(cell().replace(optics=dataclasses.replace(cell().optics, reflectivity=other))) \
         != gdml.surface_tables(out / "trap.gdml")
+
+
+@needs_geant4
+def test_the_documented_loading_example_runs(shaped):
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    from pipeline.geant4 import runtime
+
+    _, out = shaped
+    example = Path(__file__).resolve().parents[1] / "docs" / "examples" / "load_gdml.py"
+    res = subprocess.run([sys.executable, str(example), str(out / "trap.gdml"), str(out / "reflector.gdml")],
+                         capture_output=True, text=True, env=runtime.worker_environment(), timeout=300)
+    assert res.returncode == 0, res.stderr[-2000:]
+    assert "sensor_0_pv" in res.stdout and "reflector tiles" in res.stdout
+    assert "REFLECTIVITY 0.97" in res.stdout

@@ -40,7 +40,7 @@ log = logging.getLogger(__name__)
 
 #: Draw index of a photon's polarisation angle (Geant4 needs a polarisation;
 #: our engines do not draw one).  Far above every draw of pipeline.trace.sources.
-DRAW_POLARIZATION = 1 << 40
+DRAW_POLARIZATION = 1 << 62
 #: Most worker processes by default (each holds a Geant4 with the whole GDML).
 MAX_WORKERS = 8
 #: Fewest photons worth a worker of its own (a worker costs ~1 s to start).

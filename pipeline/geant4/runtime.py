@@ -36,13 +36,23 @@ def require(source: str = "command line", key: str | None = "--engine") -> None:
 
 
 def data_dir() -> Path:
-    """Our minimal Geant4 data folder (created on first use): an empty ENSDFSTATE.dat."""
-    base = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache")
-    root = base / "reflector-pipeline" / "geant4-data"
-    ensdf = root / "ENSDFSTATE"
-    (ensdf / "ENSDFSTATE.dat").parent.mkdir(parents=True, exist_ok=True)
-    (ensdf / "ENSDFSTATE.dat").touch(exist_ok=True)
-    return root
+    """Our minimal Geant4 data folder (created on first use): an empty ENSDFSTATE.dat.
+
+    In the user's cache (XDG_CACHE_HOME, else ~/.cache); in the temporary
+    folder when that cannot be written.
+    """
+    import tempfile
+
+    bases = [Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache"), Path(tempfile.gettempdir())]
+    for base in bases:
+        root = base / "reflector-pipeline" / "geant4-data"
+        try:
+            (root / "ENSDFSTATE").mkdir(parents=True, exist_ok=True)
+            (root / "ENSDFSTATE" / "ENSDFSTATE.dat").touch(exist_ok=True)
+            return root
+        except OSError:
+            continue
+    raise OSError(f"cannot create a Geant4 data folder under {' or '.join(map(str, bases))}")
 
 
 def worker_environment() -> dict:

@@ -164,7 +164,8 @@ def test_geometry_json(exported):
     assert on_disk["smoothing"]["departure_max_mm"] <= design.geometry.smoothing_tolerance
     assert on_disk["efficiency"] == {"skipped": "geometry.efficiency_photons = 0"}
     assert sorted(p.name for p in out.iterdir()) == [
-        "geometry.json", "reflector-print.stl", "reflector.3mf", "reflector.step", "reflector.stl"]
+        "geometry.json", "reflector-print.stl", "reflector.3mf", "reflector.gdml", "reflector.step",
+        "reflector.stl", "trap.gdml"]
 
 
 def test_part_stays_out_of_the_cavity(exported):

@@ -48,9 +48,10 @@ def run(args) -> int:
     if args.mesh and engine == "kernel":
         raise InputError("command line", "--engine", "the kernel traces heightfields only; use --engine mesh with --mesh")
     if engine == "geant4":
-        from pipeline.geant4 import runtime
+        from pipeline.geant4 import engine as geant4_engine, runtime
 
         runtime.require()
+        geant4_engine.require_modelled(design)
 
     from pipeline.trace.scene import Scene
 

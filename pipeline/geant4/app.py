@@ -26,10 +26,8 @@ import numpy as np
 
 from pipeline.geometry.gdml import PHOTON_ENERGY_EV, SENSOR_PREFIX
 
-OUT_DETECTED, OUT_ABSORBED, OUT_LIMIT, OUT_ESCAPED = 0, 1, 2, 3
-#: Where a photon ended (for the fates): codes of `END_NAMES`.
-END_NAMES = ("reflector", "walls", "window", "sensor", "escaped", "limit")
-END_CODES = {name: k for k, name in enumerate(END_NAMES)}
+from pipeline.geant4.app_codes import (END_CODES, OUT_ABSORBED, OUT_DETECTED, OUT_ESCAPED,  # noqa: F401
+                                       OUT_LIMIT)
 #: Photons per Geant4 event.
 BATCH = 2000
 

@@ -81,6 +81,17 @@ def start_photons(scene: Scene, photons: int, seed: int, first_photon: int = 0) 
     return {"origins": origins, "dirs": dirs, "polarisations": _polarisations(key, first_photon, dirs)}
 
 
+def require_modelled(design) -> None:
+    """Raise InputError (exit 2) when trap.gdml cannot carry some of the design's physics yet."""
+    from pipeline.errors import InputError
+    from pipeline.geometry.gdml import missing_physics
+
+    missing = missing_physics(design)
+    if missing:
+        raise InputError(design.path, missing[0].split()[0].strip("[]"),
+                         "the geant4 engine does not model " + ", ".join(missing) + " yet (docs/geant4.md)")
+
+
 def default_workers(photons: int) -> int:
     """Workers for a run: one per core (at most MAX_WORKERS), fewer for few photons."""
     cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
@@ -96,7 +107,7 @@ def trace_gdml_photons(design, gdml, photons: int, seed: int, first_photon: int 
     (TraceResult, dict)
         The dict holds per-photon ``outcome`` (int8, the OUT_* codes of the
         other engines), ``nref`` (reflections), ``sensor`` (detecting sensor
-        or -1), ``end`` (where it ended, `app.END_NAMES`), ``steps``.
+        or -1), ``end`` (where it ended, `app_codes.END_NAMES`), ``steps``.
 
     Raises
     ------
@@ -106,6 +117,7 @@ def trace_gdml_photons(design, gdml, photons: int, seed: int, first_photon: int 
         A worker did not finish (the message names its log).
     """
     runtime.require()
+    require_modelled(design)
     if photons < 1:
         raise ValueError(f"expected photons >= 1, got {photons}")
     gdml = Path(gdml).resolve()
@@ -148,6 +160,9 @@ def trace_gdml_photons(design, gdml, photons: int, seed: int, first_photon: int 
                                f"(log: {kept})")
     per_photon = {k: np.concatenate([p[k] for p in parts]) for k in ("outcome", "nref", "sensor", "end", "steps")}
     counts = outcome_counts(per_photon["outcome"], per_photon["nref"], scene.max_reflections)
+    fates = _fates(per_photon, int(parts[0]["sensors"]))
+    if fates is not None:
+        counts["fates"] = fates
     timings = {"init_s": max(float(p["init_s"]) for p in parts),
                "beam_s": max(float(p["beam_s"]) for p in parts),
                "import_s": max(float(p["import_s"]) for p in parts)}
@@ -157,6 +172,31 @@ def trace_gdml_photons(design, gdml, photons: int, seed: int, first_photon: int 
                                 "irregular": int(sum(int(p["irregular"]) for p in parts)),
                                 "geant4_timings_s": timings})
     return result, per_photon
+
+
+def _fates(per_photon: dict, n_sensors: int):
+    """The `Fates` of the photons (where the result type has them; else None)."""
+    if "fates" not in getattr(TraceResult, "__dataclass_fields__", {}):
+        return None
+    from pipeline.geant4.app_codes import END_CODES
+    from pipeline.trace.result import Fates
+
+    outcome, end, sensor = per_photon["outcome"], per_photon["end"], per_photon["sensor"]
+    absorbed = outcome == 1
+
+    def count(mask) -> int:
+        return int(np.count_nonzero(mask))
+
+    return Fates(
+        detected_by_sensor=tuple(count((outcome == 0) & (sensor == k)) for k in range(n_sensors)),
+        escaped_window=count((outcome == 3) & (end == END_CODES["window"])),
+        escaped_gap=count((outcome == 3) & (end != END_CODES["window"])),
+        absorbed_reflector=count(absorbed & (end == END_CODES["reflector"])),
+        absorbed_walls=count(absorbed & (end == END_CODES["walls"])),
+        absorbed_window=count(absorbed & (end == END_CODES["window"])),
+        absorbed_sensors=count(absorbed & (end == END_CODES["sensor"])),
+        absorbed_guide=count(absorbed & (end == END_CODES["guide"])),
+        lost_at_cap=count(outcome == 2))
 
 
 def trace_gdml(design, gdml, photons: int, seed: int, first_photon: int = 0,
@@ -186,6 +226,7 @@ def trace_geant4(design, reflector, photons: int, seed: int, first_photon: int =
     `pipeline shape` uses, and Geant4 reads it back.
     """
     runtime.require()
+    require_modelled(design)
     with tempfile.TemporaryDirectory(prefix="pipeline-trap-") as tmp:
         gdml = write_trap(design, reflector, Path(tmp) / "trap.gdml")
         return trace_gdml(design, gdml, photons, seed, first_photon, workers)

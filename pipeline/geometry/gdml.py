@@ -117,25 +117,65 @@ class BoxVolume:
 
 
 def medium(design) -> Material:
-    """The cavity medium: the world every photon travels in (vacuum-like, n = 1)."""
-    return Material("cavity_medium", 1, 1.008, 1e-25, "gas", {"RINDEX": 1.0})
+    """The cavity medium: the world every photon travels in, RINDEX `[optics] medium_index` (default 1)."""
+    n = float(getattr(design.optics, "medium_index", 1.0))
+    return Material("cavity_medium", 1, 1.008, 1e-25, "gas", {"RINDEX": n})
 
 
 OPAQUE = Material("opaque_wall", 13, 26.98, 2.699)          # walls, window, sensors: aluminium
 PART = Material("reflector_material", 6, 12.011, 1.25)      # the printed part (PLA-like)
 
 
+def mirror(name: str, reflectivity: float, diffuse: float = 0.0) -> Surface:
+    """A reflecting surface: specular, or a fraction `diffuse` of its reflections Lambertian.
+
+    Geant4's unified model: `polished` reflects specularly; `ground` with
+    sigma_alpha = 0 chooses, at each reflection, the specular spike with
+    probability SPECULARSPIKECONSTANT and a Lambertian (cosine-weighted about
+    the normal) reflection otherwise (the lobe and backscatter constants 0).
+    """
+    if diffuse <= 0.0:
+        return Surface(name, {"REFLECTIVITY": reflectivity})
+    return Surface(name, {"REFLECTIVITY": reflectivity, "SPECULARSPIKECONSTANT": 1.0 - diffuse,
+                          "SPECULARLOBECONSTANT": 0.0, "BACKSCATTERCONSTANT": 0.0}, finish="ground")
+
+
+def sensor_surface(name: str, sensor) -> Surface:
+    """A sensor: detects with `efficiency`; a photon it does not detect it reflects with `reflectivity`.
+
+    Geant4's dielectric_metal first reflects with REFLECTIVITY, then of the
+    rest detects with EFFICIENCY: so REFLECTIVITY = (1 - e) r and
+    EFFICIENCY = e / (1 - REFLECTIVITY) give P(detect) = e and
+    P(reflect) = (1 - e) r exactly.
+    """
+    e, r = float(sensor.efficiency), float(getattr(sensor, "reflectivity", 0.0))
+    refl = (1.0 - e) * r
+    return Surface(name, {"REFLECTIVITY": refl, "EFFICIENCY": e / (1.0 - refl) if refl < 1.0 else 0.0})
+
+
 def surfaces(design) -> dict[str, Surface]:
     """Every optical surface of the trap, by the name its skin surfaces use."""
     r = design.optics.reflectivity
+    d = getattr(design.optics, "diffuse", None)
     out = {
-        "reflector_surface": Surface("reflector_surface", {"REFLECTIVITY": r.reflector}),
-        "wall_surface": Surface("wall_surface", {"REFLECTIVITY": r.walls}),
-        "window_surface": Surface("window_surface", {"REFLECTIVITY": r.window}),
+        "reflector_surface": mirror("reflector_surface", r.reflector, getattr(d, "reflector", 0.0)),
+        "wall_surface": mirror("wall_surface", r.walls, getattr(d, "walls", 0.0)),
+        "window_surface": mirror("window_surface", r.window, getattr(d, "window", 0.0)),
     }
     for k, s in enumerate(design_sensors(design)):
         name = f"{SENSOR_PREFIX}{k}_surface"
-        out[name] = Surface(name, {"REFLECTIVITY": 0.0, "EFFICIENCY": s.efficiency})
+        out[name] = sensor_surface(name, s)
+    return out
+
+
+def missing_physics(design) -> list[str]:
+    """What of the design's physics trap.gdml does not carry yet (empty: all of it)."""
+    out = []
+    window = getattr(design.optics, "window", None)
+    if window is not None and getattr(window, "kind", "mirror") != "mirror":
+        out.append(f'[optics.window] kind = "{window.kind}"')
+    if getattr(design, "guide", None) is not None:
+        out.append("[guide]")
     return out
 
 
@@ -307,10 +347,14 @@ def _skin(volume: str, surface: str) -> str:
 
 def _header(design, what: str) -> str:
     r = design.optics.reflectivity
-    return (f"{what} of design '{design.name}', written by reflector-pipeline. Box frame, mm: window z = 0, "
+    text = (f"{what} of design '{design.name}', written by reflector-pipeline. Box frame, mm: window z = 0, "
             f"x in [0, {design.box.width:g}], y in [0, {design.box.depth:g}], walls to z = {design.box.height:g}. "
-            f"Specular (unified, polished, dielectric_metal) surfaces, REFLECTIVITY reflector {r.reflector:g}, "
+            f"Surfaces dielectric_metal (unified model), REFLECTIVITY reflector {r.reflector:g}, "
             f"walls {r.walls:g}, window {r.window:g}; photons of {PHOTON_ENERGY_EV} eV")
+    missing = missing_physics(design)
+    if missing:
+        text += ". NOT MODELLED here (yet): " + ", ".join(missing)
+    return text.replace("--", "-")
 
 
 def reflector_gdml(design, vertices: np.ndarray, faces: np.ndarray) -> bytes:

@@ -148,9 +148,10 @@ def verify(design, mesh_path, photons: int | None = None, seed: int | None = Non
     if seed < 0:
         raise InputError("command line", "--seed", f"must be >= 0, got {seed}")
     if engine == "geant4":
-        from pipeline.geant4 import runtime
+        from pipeline.geant4 import engine as geant4_engine, runtime
 
         runtime.require()   # before any work: one line saying what to install
+        geant4_engine.require_modelled(design)
     path = Path(mesh_path)
     folder = path.parent
     timings = {}

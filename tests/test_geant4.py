@@ -93,7 +93,8 @@ def test_geant4_flat_top_parallel_beam_known_answer(name):
     d = design(name)
     g = engine.trace_geant4(d, flat(d, 0.7 * d.box.height), 1_000, SEED, workers=1)
     assert g.detected == 0 and g.lost_limit == 1_000
-    assert g.segments == 1_000 * (2 * d.optics.max_reflections + 1)   # two steps per reflection
+    # two steps per reflection, and the photon is stopped on the second step of reflection cap + 1
+    assert g.segments == 1_000 * 2 * (d.optics.max_reflections + 1)
 
 
 def _antenna_with(**optics):

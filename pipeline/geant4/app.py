@@ -12,11 +12,9 @@ photons are split across events or workers.
 Python runs at four places only, each kept small:
 - once per photon: the primary (gun) and the tracking actions (reseed; tally);
 - once per detection: the sensors' sensitive detector;
-- once per step: the stepping action, which counts (one Python integer) and
-  touches Geant4 only at the reflection cap, to stop the photon there.
-A photon's steps end on surfaces, and each reflection takes two of them (see
-`_Tracking.PostUserTrackingAction`), so the step count gives the reflection
-count exactly without asking Geant4 anything per step.
+- once per step: the stepping action, which asks the step's length (a
+  reflection is a step onto the surface and a zero-length step back, see
+  `_Stepping`), counts, and touches the track only at the reflection cap.
 """
 
 from __future__ import annotations
@@ -126,9 +124,9 @@ class _Tally:
         self.steps = np.zeros(n, np.int64)
         self.seed, self.first, self.cap = seed, first_photon, max_reflections
         self.end_codes = end_codes          # physical volume name -> END_CODES value
-        # the step that hits the surface of reflection cap + 1 (see PostUserTrackingAction)
-        self.limit_steps = 2 * max_reflections + 1
+        self.refracting = False             # a guide in the trap: refractions are steps too
         self.irregular = 0
+        self.real = 0
         self.sensor_hit = -1
         self.index = 0
         self.count = 0
@@ -144,35 +142,40 @@ class _Tracking(g4.G4UserTrackingAction):
         t = self.t
         t.index = self.primaries.event_first[-1] + track.GetTrackID() - 1
         t.count = 0
+        t.real = 0
         t.sensor_hit = -1
         g4.G4Random.setTheSeed(photon_seed(t.seed, t.first + t.index))
 
     def PostUserTrackingAction(self, track):
-        # Every reflection is two steps: the step onto the surface (its post-step
-        # point lies in the volume behind it) and a zero-length step back into
-        # the cavity.  So a photon that ends on its n-th step made (n - 1) / 2
-        # reflections, and an even n would break that rule (`irregular`).
         t, i, n = self.t, self.t.index, self.t.count
-        t.steps[i] = n
-        reflections = (n - 1) // 2
-        if n % 2 == 0 and n <= t.limit_steps:
-            t.irregular += 1
+        t.steps[i] = t.real + n
+        if n <= t.cap and t.real != n + 1 and not t.refracting:
+            t.irregular += 1             # without refraction every surface hit is a reflection or the end
         if t.sensor_hit >= 0:
-            t.outcome[i], t.nref[i], t.sensor[i] = OUT_DETECTED, reflections, t.sensor_hit
+            t.outcome[i], t.nref[i], t.sensor[i] = OUT_DETECTED, n, t.sensor_hit
             t.end[i] = END_CODES["sensor"]
             return
         volume = track.GetNextVolume()
         if volume is None:               # left the world: out of the trap
-            t.outcome[i], t.nref[i], t.end[i] = OUT_ESCAPED, reflections, END_CODES["escaped"]
-        elif n >= t.limit_steps:
-            # it reached the hit that would have been reflection cap + 1 (whatever Geant4 did there)
+            t.outcome[i], t.nref[i], t.end[i] = OUT_ESCAPED, n, END_CODES["escaped"]
+        elif n >= t.cap and t.end_codes.get(volume.GetName()) != END_CODES["guide"]:
+            # stopped after reflection cap + 1, or absorbed at the hit that would have been it
             t.outcome[i], t.nref[i], t.end[i] = OUT_LIMIT, t.cap, END_CODES["limit"]
-        else:                            # absorbed on a surface (REFLECTIVITY or EFFICIENCY draw)
-            t.outcome[i], t.nref[i] = OUT_ABSORBED, reflections
+        else:                            # absorbed: on a surface (REFLECTIVITY, EFFICIENCY) or in a bulk
+            t.outcome[i], t.nref[i] = OUT_ABSORBED, n
             t.end[i] = t.end_codes.get(volume.GetName(), END_CODES["escaped"])
 
 
 class _Stepping(g4.G4UserSteppingAction):
+    """Counts reflections: each is a step onto the surface and a zero-length step back.
+
+    At a reflection Geant4 ends the step on the surface with its post-step point
+    in the volume behind it, reflects the momentum, and then takes a
+    zero-length step back into the volume the photon came from.  A refraction
+    (into a light guide) is a step onto the surface followed by a real step
+    beyond it.  So the zero-length steps count the reflections exactly.
+    """
+
     def __init__(self, tally: _Tally):
         super().__init__()
         self.t = tally
@@ -180,8 +183,11 @@ class _Stepping(g4.G4UserSteppingAction):
 
     def UserSteppingAction(self, step):
         t = self.t
+        if step.GetStepLength() > 0.0:
+            t.real += 1
+            return
         t.count += 1
-        if t.count >= t.limit_steps and t.sensor_hit < 0:
+        if t.count > t.cap:              # reflection cap + 1: lost at the cap
             step.GetTrack().SetTrackStatus(self.kill)
 
 
@@ -209,7 +215,7 @@ def _end_codes(world) -> dict:
             kind = "walls"
         elif name.startswith("reflector"):       # one part, or the tiles of a heightfield
             kind = "reflector"
-        elif name == "window":
+        elif name in ("window", "guide"):
             kind = name
         else:
             continue
@@ -243,6 +249,7 @@ def run(gdml: str, photons: dict, seed: int, first_photon: int, max_reflections:
     run_manager.Initialize()
     world = detector.parser.GetWorldVolume()
     tally = _Tally(n, seed, first_photon, max_reflections, _end_codes(world))
+    tally.refracting = END_CODES["guide"] in tally.end_codes.values()
     sd_manager = g4.G4SDManager.GetSDMpointer()
     detectors = []
     k = 0

@@ -121,6 +121,10 @@ def trace_gdml_photons(design, gdml, photons: int, seed: int, first_photon: int 
     if photons < 1:
         raise ValueError(f"expected photons >= 1, got {photons}")
     gdml = Path(gdml).resolve()
+    if not gdml.is_file():
+        from pipeline.errors import InputError
+
+        raise InputError(str(gdml), None, "no such GDML file")
     scene = Scene.from_design(design)
     start = time.perf_counter()
     workers = default_workers(photons) if workers is None else max(1, min(int(workers), photons))
@@ -142,11 +146,18 @@ def trace_gdml_photons(design, gdml, photons: int, seed: int, first_photon: int 
                                             str(tmp / f"request{w}.json")],
                                            stdout=logf, stderr=subprocess.STDOUT, env=env), logf))
         failed = None
-        for w, (proc, logf) in enumerate(procs):
-            rc = proc.wait()
-            logf.close()
-            if rc != 0 and failed is None:
-                failed = (w, rc)
+        try:
+            for w, (proc, logf) in enumerate(procs):
+                rc = proc.wait()
+                logf.close()
+                if rc != 0 and failed is None:
+                    failed = (w, rc)
+        finally:                         # interrupted: leave no worker running
+            for proc, logf in procs:
+                if proc.poll() is None:
+                    proc.kill()
+                    proc.wait()
+                logf.close()
         parts = []
         if failed is None:
             parts = [dict(np.load(tmp / f"out{w}.npz")) for w in range(workers)]

@@ -1,22 +1,25 @@
-"""GDML of the reflector and of the whole trap, for Geant4 (standard library only).
+"""GDML of the reflector and of the whole trap, for Geant4 (written without Geant4).
 
     reflector_gdml(design, vertices, faces) -> bytes   # the part, ready to place in a world
     trap_gdml(design, vertices, faces) -> bytes        # the trap as a runnable world
+    heightfield_trap_gdml(design, heightfield) -> bytes
 
-Both are in the box frame, in mm (DESIGN.md), so a volume placed at the
-origin sits where the design says.  The reflector is one G4TessellatedSolid
-(facets wound outward, closed) with the design's reflectivity as a skin
-surface; the trap adds the cavity medium (the world), the window, the four
-walls and the sensors, each with its own optical surface.
+All in the box frame, in mm (DESIGN.md), so a volume placed at the origin
+sits where the design says.  reflector.gdml holds the part as one
+G4TessellatedSolid (facets wound outward, closed) with the design's
+reflectivity as a skin surface; the trap adds the cavity medium (the
+world), the window, the four walls and the sensors, each with its optical
+surface, and holds the reflector as closed tiles (see `TILE_FACETS`).
 
-The optics, written once here so that every new property is one more entry:
-every surface is a `dielectric_metal` boundary (the photon never enters the
-solid), `polished` (specular) in the `unified` model, with REFLECTIVITY from
-`[optics] reflectivity`; a sensor has REFLECTIVITY 0 and EFFICIENCY from its
-`efficiency`, so Geant4 counts a detection with that probability.  Property
-tables are flat over `TABLE_EV`; the photons carry `PHOTON_ENERGY_EV`.
-Every name is unique within a file (GDML resolves references by name, and two
-tables both called REFLECTIVITY would collide on read-back).
+The optics, written once here (`surfaces`, `medium`) so that every new
+property is one more entry: every surface is a `dielectric_metal` boundary
+(the photon never enters the solid) in the `unified` model, `polished`
+(specular) or `ground` with a Lambertian fraction, with REFLECTIVITY from
+`[optics] reflectivity`; a sensor detects with its efficiency (EFFICIENCY)
+and reflects what it does not detect with its reflectivity.  Property tables
+are flat over `TABLE_EV`; the photons carry `PHOTON_ENERGY_EV`.  Every name
+is unique within a file (GDML resolves references by name, and two tables
+both called REFLECTIVITY would collide on read-back).
 """
 
 from __future__ import annotations
@@ -48,7 +51,6 @@ SCHEMA = "http://service-spi.web.cern.ch/service-spi/app/releases/GDML/schema/gd
 #: Logical volume names the Geant4 engine relies on (the fate of a photon that
 #: ends on a volume is its name up to the first "_").
 WORLD, REFLECTOR, WINDOW = "world", "reflector", "window"
-WALLS = ("wall_x0", "wall_x1", "wall_y0", "wall_y1")
 SENSOR_PREFIX = "sensor_"
 
 
@@ -408,6 +410,8 @@ def mesh_tiles(vertices: np.ndarray, faces: np.ndarray, per_tile: int | None = N
         return [(np.asarray(vertices, np.float64), faces)]
     solid = m3d.Manifold(m3d.Mesh(vert_properties=np.asarray(vertices, np.float32),
                                   tri_verts=np.asarray(faces, np.uint32)))
+    if solid.status() != m3d.Error.NoError or solid.volume() <= 0.0:
+        return [(np.asarray(vertices, np.float64), faces)]    # not a manifold to cut: keep it whole
     v = np.asarray(vertices, np.float64)
     lo, hi = v.min(axis=0) - 1.0, v.max(axis=0) + 1.0
     xs, ys = np.linspace(lo[0], hi[0], k + 1), np.linspace(lo[1], hi[1], k + 1)
@@ -419,6 +423,10 @@ def mesh_tiles(vertices: np.ndarray, faces: np.ndarray, per_tile: int | None = N
             if len(piece.tri_verts):
                 pieces.append((np.asarray(piece.vert_properties[:, :3], np.float64),
                                np.asarray(piece.tri_verts, np.int64)))
+    total = sum(m3d.Manifold(m3d.Mesh(vert_properties=np.asarray(pv, np.float32),
+                                      tri_verts=np.asarray(pf, np.uint32))).volume() for pv, pf in pieces)
+    if abs(total - solid.volume()) > 1e-6 * solid.volume():
+        raise RuntimeError(f"reflector tiles hold {total:.6g} mm^3, the part {solid.volume():.6g} mm^3")
     return pieces
 
 

@@ -66,10 +66,10 @@ def shaped_trap(design, mesh_path: Path | None) -> Path | None:
 
 
 def _retrace_geant4(design, mesh, photons: int, seed: int, mesh_path: Path | None) -> TraceResult:
-    from pipeline.errors import InputError
-    from pipeline.geant4 import runtime
     import tempfile
 
+    from pipeline.errors import InputError
+    from pipeline.geant4 import runtime
     from pipeline.geant4.engine import trace_gdml, write_trap
 
     runtime.require()

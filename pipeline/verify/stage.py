@@ -147,6 +147,10 @@ def verify(design, mesh_path, photons: int | None = None, seed: int | None = Non
         raise InputError("command line", "--photons", f"must be >= 1, got {photons}")
     if seed < 0:
         raise InputError("command line", "--seed", f"must be >= 0, got {seed}")
+    from pipeline.verify.retrace import ENGINES
+
+    if engine not in ENGINES:
+        raise InputError("command line", "--engine", f"must be one of {', '.join(ENGINES)}, got {engine!r}")
     if engine == "geant4":
         from pipeline.geant4 import engine as geant4_engine, runtime
 

@@ -21,7 +21,7 @@ needs_geant4 = pytest.mark.skipif(
 def g4_inspect(path) -> dict:
     """What Geant4's G4GDMLParser reads from `path` (in a subprocess: Geant4 keeps global state)."""
     out = subprocess.run([sys.executable, "-m", "pipeline.geant4.inspect", str(path)],
-                         capture_output=True, text=True, env=runtime.worker_environment(), timeout=300)
+                         capture_output=True, text=True, env=runtime.worker_environment(path), timeout=300)
     assert out.returncode == 0, out.stderr[-2000:]
     return json.loads(out.stdout.strip().splitlines()[-1])
 

@@ -101,7 +101,8 @@ def _antenna_with(**optics):
     d = design("antenna")
     r = dataclasses.replace(d.optics.reflectivity, **optics.pop("reflectivity", {}))
     sensor = dataclasses.replace(d.sensor, **optics.pop("sensor", {}))
-    return d.replace(optics=dataclasses.replace(d.optics, reflectivity=r), sensor=sensor)
+    d = d.replace(optics=dataclasses.replace(d.optics, reflectivity=r))
+    return d.replace(sensors=(sensor,)) if hasattr(d, "sensors") else d.replace(sensor=sensor)
 
 
 def test_geant4_reflectivity_and_sensor_efficiency_as_defined():

@@ -149,21 +149,26 @@ class _Tracking(g4.G4UserTrackingAction):
     def PostUserTrackingAction(self, track):
         t, i, n = self.t, self.t.index, self.t.count
         t.steps[i] = t.real + n
-        if n <= t.cap and t.real != n + 1 and not t.refracting:
-            t.irregular += 1             # without refraction every surface hit is a reflection or the end
+        regular = n <= t.cap and not t.refracting     # then every hit is a reflection or the last
         if t.sensor_hit >= 0:
             t.outcome[i], t.nref[i], t.sensor[i] = OUT_DETECTED, n, t.sensor_hit
             t.end[i] = END_CODES["sensor"]
-            return
-        volume = track.GetNextVolume()
-        if volume is None:               # left the world: out of the trap
-            t.outcome[i], t.nref[i], t.end[i] = OUT_ESCAPED, n, END_CODES["escaped"]
-        elif n >= t.cap and t.end_codes.get(volume.GetName()) != END_CODES["guide"]:
-            # stopped after reflection cap + 1, or absorbed at the hit that would have been it
-            t.outcome[i], t.nref[i], t.end[i] = OUT_LIMIT, t.cap, END_CODES["limit"]
-        else:                            # absorbed: on a surface (REFLECTIVITY, EFFICIENCY) or in a bulk
-            t.outcome[i], t.nref[i] = OUT_ABSORBED, n
-            t.end[i] = t.end_codes.get(volume.GetName(), END_CODES["escaped"])
+        else:
+            volume = track.GetNextVolume()
+            if volume is None:               # left the world: out of the trap
+                t.outcome[i], t.nref[i], t.end[i] = OUT_ESCAPED, n, END_CODES["escaped"]
+            elif t.end_codes.get(track.GetVolume().GetName()) == END_CODES["window"]:
+                # its last step ran inside the window: the dichroic let it through
+                t.outcome[i], t.nref[i], t.end[i] = OUT_ESCAPED, n, END_CODES["window"]
+                regular = False
+            elif n >= t.cap and t.end_codes.get(volume.GetName()) != END_CODES["guide"]:
+                # stopped after reflection cap + 1, or absorbed at the hit that would have been it
+                t.outcome[i], t.nref[i], t.end[i] = OUT_LIMIT, t.cap, END_CODES["limit"]
+            else:                            # absorbed: on a surface (REFLECTIVITY, EFFICIENCY) or in a bulk
+                t.outcome[i], t.nref[i] = OUT_ABSORBED, n
+                t.end[i] = t.end_codes.get(volume.GetName(), END_CODES["escaped"])
+        if regular and t.real != n + 1:
+            t.irregular += 1
 
 
 class _Stepping(g4.G4UserSteppingAction):

@@ -32,7 +32,8 @@ from numba import njit
 
 from pipeline.errors import PipelineError
 from pipeline.geant4 import runtime
-from pipeline.trace.result import TraceResult, outcome_counts
+from pipeline.trace import result as trace_result
+from pipeline.trace.result import TraceResult
 from pipeline.trace.scene import Scene
 from pipeline.trace.sources import sample_photons, stream_key, uniform
 
@@ -77,7 +78,8 @@ def _polarisations(key, first, dirs):
 def start_photons(scene: Scene, photons: int, seed: int, first_photon: int = 0) -> dict:
     """Origins (n, 3) mm, directions (n, 3) and polarisations (n, 3) of photons first .. first+n-1."""
     key = np.uint64(stream_key(seed))
-    origins, dirs = sample_photons(scene.params, key, first_photon, photons)
+    sampled = sample_photons(scene.params, key, first_photon, photons)   # origins, dirs (, regions)
+    origins, dirs = sampled[0], sampled[1]
     return {"origins": origins, "dirs": dirs, "polarisations": _polarisations(key, first_photon, dirs)}
 
 
@@ -129,7 +131,7 @@ def trace_gdml_photons(design, gdml, photons: int, seed: int, first_photon: int 
     start = time.perf_counter()
     workers = default_workers(photons) if workers is None else max(1, min(int(workers), photons))
     edges = np.linspace(0, photons, workers + 1).astype(np.int64)
-    env = runtime.worker_environment()
+    env = runtime.worker_environment(gdml)
     with tempfile.TemporaryDirectory(prefix="pipeline-geant4-") as tmp:
         tmp = Path(tmp)
         procs = []
@@ -170,44 +172,50 @@ def trace_gdml_photons(design, gdml, photons: int, seed: int, first_photon: int 
             raise Geant4Failed(f"geant4: worker {w} on {gdml} exited {rc}: {last[0].strip()} "
                                f"(log: {kept})")
     per_photon = {k: np.concatenate([p[k] for p in parts]) for k in ("outcome", "nref", "sensor", "end", "steps")}
-    counts = outcome_counts(per_photon["outcome"], per_photon["nref"], scene.max_reflections)
-    fates = _fates(per_photon, int(parts[0]["sensors"]))
-    if fates is not None:
-        counts["fates"] = fates
+    n_sensors = int(parts[0]["sensors"])
     timings = {"init_s": max(float(p["init_s"]) for p in parts),
                "beam_s": max(float(p["beam_s"]) for p in parts),
                "import_s": max(float(p["import_s"]) for p in parts)}
-    result = TraceResult(engine="geant4", photons=int(photons), segments=int(per_photon["steps"].sum()),
-                         seed=int(seed), seconds=time.perf_counter() - start, **counts,
-                         extra={"gdml": str(gdml), "workers": int(workers),
-                                "irregular": int(sum(int(p["irregular"]) for p in parts)),
-                                "geant4_timings_s": timings})
+    extra = {"gdml": str(gdml), "workers": int(workers),
+             "irregular": int(sum(int(p["irregular"]) for p in parts)), "geant4_timings_s": timings}
+    seconds = time.perf_counter() - start
+    if hasattr(trace_result, "Tally"):           # results with fates (several sensors, where photons go)
+        tally = trace_result.Tally(n_sensors, scene.max_reflections)
+        per_photon["fate"] = fate_codes(per_photon)
+        tally.add(per_photon["fate"], per_photon["nref"], per_photon["steps"])
+        result = tally.result("geant4", int(seed), seconds)
+        result.extra.update(extra)
+    else:
+        counts = trace_result.outcome_counts(per_photon["outcome"], per_photon["nref"], scene.max_reflections)
+        result = TraceResult(engine="geant4", photons=int(photons), segments=int(per_photon["steps"].sum()),
+                             seed=int(seed), seconds=seconds, **counts, extra=extra)
     return result, per_photon
 
 
-def _fates(per_photon: dict, n_sensors: int):
-    """The `Fates` of the photons (where the result type has them; else None)."""
-    if "fates" not in getattr(TraceResult, "__dataclass_fields__", {}):
-        return None
-    from pipeline.geant4.app_codes import END_CODES
-    from pipeline.trace.result import Fates
+def fate_codes(per_photon: dict) -> np.ndarray:
+    """Each photon's fate code in `pipeline.trace.interaction`'s numbering, from the worker's outcome.
+
+    outcome (detected, absorbed, lost at the cap, escaped) and where it ended
+    (`app_codes.END_NAMES`): a photon that escaped after entering the window
+    left through it; one absorbed is counted on the kind of volume it ended on.
+    """
+    from pipeline.geant4.app_codes import END_CODES, OUT_ABSORBED, OUT_DETECTED, OUT_ESCAPED, OUT_LIMIT
+    from pipeline.trace import interaction as fx
 
     outcome, end, sensor = per_photon["outcome"], per_photon["end"], per_photon["sensor"]
-    absorbed = outcome == 1
-
-    def count(mask) -> int:
-        return int(np.count_nonzero(mask))
-
-    return Fates(
-        detected_by_sensor=tuple(count((outcome == 0) & (sensor == k)) for k in range(n_sensors)),
-        escaped_window=count((outcome == 3) & (end == END_CODES["window"])),
-        escaped_gap=count((outcome == 3) & (end != END_CODES["window"])),
-        absorbed_reflector=count(absorbed & (end == END_CODES["reflector"])),
-        absorbed_walls=count(absorbed & (end == END_CODES["walls"])),
-        absorbed_window=count(absorbed & (end == END_CODES["window"])),
-        absorbed_sensors=count(absorbed & (end == END_CODES["sensor"])),
-        absorbed_guide=count(absorbed & (end == END_CODES["guide"])),
-        lost_at_cap=count(outcome == 2))
+    fate = np.full(outcome.shape, -1, np.int64)
+    fate[outcome == OUT_DETECTED] = fx.DETECTED + sensor[outcome == OUT_DETECTED]
+    fate[outcome == OUT_LIMIT] = fx.LOST_AT_CAP
+    escaped = outcome == OUT_ESCAPED
+    fate[escaped] = np.where(end[escaped] == END_CODES["window"], fx.ESCAPED_WINDOW, fx.ESCAPED_GAP)
+    absorbed = outcome == OUT_ABSORBED
+    for kind, code in (("reflector", fx.ABSORBED_REFLECTOR), ("walls", fx.ABSORBED_WALLS),
+                       ("window", fx.ABSORBED_WINDOW), ("sensor", fx.ABSORBED_SENSORS),
+                       ("guide", fx.ABSORBED_GUIDE), ("escaped", fx.ESCAPED_GAP)):
+        fate[absorbed & (end == END_CODES[kind])] = code
+    if (fate < 0).any():
+        raise RuntimeError(f"{int((fate < 0).sum())} photons have no fate")
+    return fate
 
 
 def trace_gdml(design, gdml, photons: int, seed: int, first_photon: int = 0,
@@ -219,12 +227,15 @@ def trace_gdml(design, gdml, photons: int, seed: int, first_photon: int = 0,
 def write_trap(design, reflector, path) -> Path:
     """Write the trap.gdml of `design` with `reflector` (a Heightfield or a closed mesh) at `path`."""
     from pipeline.atomic import write_bytes
-    from pipeline.geometry.gdml import heightfield_trap_gdml, trap_gdml
+    from pipeline.geometry.gdml import (DICHROIC_SUFFIX, dichroic_table, heightfield_trap_gdml, is_dichroic,
+                                        trap_gdml)
 
     if hasattr(reflector, "z") and hasattr(reflector, "x"):
         data = heightfield_trap_gdml(design, reflector)
     else:
         data = trap_gdml(design, np.asarray(reflector.vertices), np.asarray(reflector.faces))
+    if is_dichroic(design):
+        write_bytes(Path(path).with_suffix(DICHROIC_SUFFIX), dichroic_table(design))
     write_bytes(path, data)
     return Path(path)
 

@@ -22,7 +22,7 @@ def inspect(path: str) -> dict:
     """What G4GDMLParser reads from `path` (runs Geant4 in this process)."""
     from pipeline.geant4 import runtime
 
-    os.environ.update({k: v for k, v in runtime.worker_environment().items() if k not in os.environ})
+    os.environ.update({k: v for k, v in runtime.worker_environment(path).items() if k not in os.environ})
     log = io.StringIO()
     with contextlib.redirect_stdout(log):
         import geant4_pybind as g4

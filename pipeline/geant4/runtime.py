@@ -55,9 +55,20 @@ def data_dir() -> Path:
     raise OSError(f"cannot create a Geant4 data folder under {' or '.join(map(str, bases))}")
 
 
-def worker_environment() -> dict:
-    """The environment of a worker process: ours, plus the data folders Geant4 needs offline."""
+def worker_environment(gdml: str | Path | None = None) -> dict:
+    """The environment of a worker process: ours, plus the data folders Geant4 needs offline.
+
+    With `gdml`: G4DICHROICDATA names the dichroic table written beside it
+    (trap.dichroic next to trap.gdml), which Geant4 reads when it builds a
+    dichroic surface.
+    """
     env = dict(os.environ)
+    if gdml is not None:
+        from pipeline.geometry.gdml import DICHROIC_SUFFIX
+
+        table = Path(gdml).with_suffix(DICHROIC_SUFFIX)
+        if table.is_file():
+            env["G4DICHROICDATA"] = str(table)
     if "GEANT4_DATA_DIR" not in env:
         root = data_dir()
         env["GEANT4_DATA_DIR"] = str(root)

@@ -50,7 +50,7 @@ SCHEMA = "http://service-spi.web.cern.ch/service-spi/app/releases/GDML/schema/gd
 
 #: Logical volume names the Geant4 engine relies on (the fate of a photon that
 #: ends on a volume is its name up to the first "_").
-WORLD, REFLECTOR, WINDOW = "world", "reflector", "window"
+WORLD, REFLECTOR, WINDOW, GUIDE = "world", "reflector", "window", "guide"
 SENSOR_PREFIX = "sensor_"
 
 
@@ -124,6 +124,14 @@ def medium(design) -> Material:
     return Material("cavity_medium", 1, 1.008, 1e-25, "gas", {"RINDEX": n})
 
 
+def guide_material(guide) -> Material:
+    """The light guide's material: RINDEX its index, ABSLENGTH its attenuation length (when finite)."""
+    props = {"RINDEX": float(guide.index)}
+    if np.isfinite(guide.attenuation_length):
+        props["ABSLENGTH"] = float(guide.attenuation_length)      # mm: Geant4's unit of length
+    return Material("guide_material", 6, 12.011, 1.023, "solid", props)   # a PVT-like plastic
+
+
 OPAQUE = Material("opaque_wall", 13, 26.98, 2.699)          # walls, window, sensors: aluminium
 PART = Material("reflector_material", 6, 12.011, 1.25)      # the printed part (PLA-like)
 
@@ -162,7 +170,8 @@ def surfaces(design) -> dict[str, Surface]:
     out = {
         "reflector_surface": mirror("reflector_surface", r.reflector, getattr(d, "reflector", 0.0)),
         "wall_surface": mirror("wall_surface", r.walls, getattr(d, "walls", 0.0)),
-        "window_surface": mirror("window_surface", r.window, getattr(d, "window", 0.0)),
+        "window_surface": (dichroic("window_surface") if is_dichroic(design) else
+                           mirror("window_surface", r.window, getattr(d, "window", 0.0))),
     }
     for k, s in enumerate(design_sensors(design)):
         name = f"{SENSOR_PREFIX}{k}_surface"
@@ -170,14 +179,51 @@ def surfaces(design) -> dict[str, Surface]:
     return out
 
 
-def missing_physics(design) -> list[str]:
-    """What of the design's physics trap.gdml does not carry yet (empty: all of it)."""
-    out = []
+def is_dichroic(design) -> bool:
     window = getattr(design.optics, "window", None)
-    if window is not None and getattr(window, "kind", "mirror") != "mirror":
-        out.append(f'[optics.window] kind = "{window.kind}"')
-    if getattr(design, "guide", None) is not None:
-        out.append("[guide]")
+    return window is not None and getattr(window, "kind", "mirror") == "dichroic"
+
+
+def dichroic(name: str) -> Surface:
+    """A dichroic filter: Geant4's `dichroic` model, its transmission read from `dichroic_table`.
+
+    Geant4 transmits with the table's probability at the angle of incidence
+    (rounded to a whole degree) and reflects specularly otherwise, without
+    absorption: so it carries `reflectivity.window` = 1 only (`missing_physics`).
+    """
+    return Surface(name, {}, model="dichroic", finish="polished", kind="dielectric_dichroic")
+
+
+#: The dichroic table is written beside the GDML with this suffix (trap.dichroic).
+DICHROIC_SUFFIX = ".dichroic"
+#: Wavelengths (nm) of the dichroic table: flat in wavelength over TABLE_EV.
+DICHROIC_NM = (200.0, 830.0)
+
+
+def dichroic_table(design) -> bytes:
+    """The window's transmission as Geant4's G4Physics2DVector text (the file G4DICHROICDATA names).
+
+    Rows: whole degrees 0 .. 90 (Geant4 rounds the angle of incidence to a
+    whole degree), the design's table interpolated linearly there; columns:
+    `DICHROIC_NM`; values in percent.
+    """
+    rows = np.asarray(design.optics.window.transmission, dtype=np.float64)
+    angles = np.arange(91, dtype=np.float64)
+    t = np.interp(angles, rows[:, 0], rows[:, 1]) * 100.0
+    lines = [f"0 {len(DICHROIC_NM)} {len(angles)}", " ".join(_num(x) for x in DICHROIC_NM),
+             " ".join(_num(a) for a in angles)]
+    lines += [" ".join([_num(v)] * len(DICHROIC_NM)) for v in t]
+    return ("\n".join(lines) + "\n").encode("ascii")
+
+
+def missing_physics(design) -> list[str]:
+    """What of the design's physics trap.gdml does not carry (empty: all of it)."""
+    out = []
+    if is_dichroic(design):
+        if design.optics.reflectivity.window < 1.0:
+            out.append("a dichroic window with reflectivity.window < 1 (Geant4's dichroic model does not absorb)")
+        if getattr(getattr(design.optics, "diffuse", None), "window", 0.0) > 0.0:
+            out.append("a dichroic window with diffuse.window > 0")
     return out
 
 
@@ -237,6 +283,11 @@ def trap_boxes(design) -> list[BoxVolume]:
     for k, s in enumerate(sensors):
         lo, hi = sensor_box(design, s)
         out.append(BoxVolume(f"{SENSOR_PREFIX}{k}", lo, hi, OPAQUE.name, f"{SENSOR_PREFIX}{k}_surface"))
+    guide = getattr(design, "guide", None)
+    if guide is not None:
+        # no surface of its own: Geant4's default boundary between two dielectrics
+        # (glisur, polished, dielectric_dielectric) is Fresnel refraction and reflection
+        out.append(BoxVolume(GUIDE, (0.0, 0.0, guide.bottom), (W, D, guide.top), "guide_material", None))
     return out
 
 
@@ -463,7 +514,8 @@ def _trap(design, pieces, what: str) -> bytes:
         solids += lines
         volumes.append(_volume(b.name, b.material, solid))
         children.append(_physvol(f"{b.name}_pv", b.name, _centre(b.lo, b.hi)))
-        skins.append(_skin(b.name, b.surface))
+        if b.surface is not None:
+            skins.append(_skin(b.name, b.surface))
         lo, hi = np.minimum(lo, b.lo), np.maximum(hi, b.hi)
     for name, vertices, faces in pieces:
         faces = closed_outward(vertices, faces, name)
@@ -477,7 +529,11 @@ def _trap(design, pieces, what: str) -> bytes:
         lo, hi = np.minimum(lo, v.min(axis=0)), np.maximum(hi, v.max(axis=0))
     solids.append(_box_solid("world_box", -_world_half(lo, hi), _world_half(lo, hi)))
     volumes.append(_volume(WORLD, med.name, "world_box", children))
-    return _document(defines, [med.element(), OPAQUE.element(), PART.element()], solids, volumes,
+    materials = [med, OPAQUE, PART]
+    if getattr(design, "guide", None) is not None:
+        materials.append(guide_material(design.guide))
+        defines += materials[-1].matrices()
+    return _document(defines, [m.element() for m in materials], solids, volumes,
                      skins, WORLD, _header(design, what))
 
 

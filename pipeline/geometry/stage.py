@@ -41,9 +41,12 @@ TRACE_REFINE_MAX = 8
 DEPARTURE_RAYS = 4000
 
 FILES = {"stl": "reflector.stl", "threemf": "reflector.3mf", "step": "reflector.step",
-         "print_stl": "reflector-print.stl", "gdml": "reflector.gdml", "trap_gdml": "trap.gdml"}
+         "print_stl": "reflector-print.stl", "gdml": "reflector.gdml", "trap_gdml": "trap.gdml",
+         "trap_dichroic": "trap.dichroic"}
 #: The `[export]` switch of each output (its own key unless named here).
-SWITCH = {"trap_gdml": "gdml"}
+SWITCH = {"trap_gdml": "gdml", "trap_dichroic": "gdml"}
+#: Outputs written only when the design has them (a dichroic window's table).
+ONLY_WITH_DATA = ("trap_dichroic",)
 
 
 @dataclass(frozen=True)
@@ -306,6 +309,8 @@ def shape(design, hf: Heightfield, out_dir, source: str = "<surface>") -> dict:
 
         blobs["gdml"] = gdml.reflector_gdml(design, mesh.vertices, mesh.faces)
         blobs["trap_gdml"] = gdml.trap_gdml(design, mesh.vertices, mesh.faces)
+        if gdml.is_dichroic(design):   # the window's table, which Geant4 reads from G4DICHROICDATA
+            blobs["trap_dichroic"] = gdml.dichroic_table(design)
     timings["gdml_s"] = time.perf_counter() - t0
 
     hf_valid = validate_heightfield(hf, design.box.width, design.box.depth, design.box.height, source)
@@ -336,7 +341,7 @@ def shape(design, hf: Heightfield, out_dir, source: str = "<surface>") -> dict:
         # geometry.json last (it was entered first)
         tmp_json = stack.enter_context(atomic_path(out_dir / "geometry.json"))
         tmp = {k: stack.enter_context(atomic_path(out_dir / FILES[k])) for k in FILES
-               if getattr(ex, SWITCH.get(k, k))}
+               if getattr(ex, SWITCH.get(k, k)) and (k not in ONLY_WITH_DATA or k in blobs)}
         for k, data in blobs.items():
             tmp[k].write_bytes(data)
         if ex.step:

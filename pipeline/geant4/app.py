@@ -157,12 +157,14 @@ class _Tracking(g4.G4UserTrackingAction):
             volume = track.GetNextVolume()
             if volume is None:               # left the world: out of the trap
                 t.outcome[i], t.nref[i], t.end[i] = OUT_ESCAPED, n, END_CODES["escaped"]
+            elif n > t.cap:                  # stopped by the stepping action on reflection cap + 1
+                t.outcome[i], t.nref[i], t.end[i] = OUT_LIMIT, t.cap, END_CODES["limit"]
             elif t.end_codes.get(track.GetVolume().GetName()) == END_CODES["window"]:
                 # its last step ran inside the window: the dichroic let it through
                 t.outcome[i], t.nref[i], t.end[i] = OUT_ESCAPED, n, END_CODES["window"]
                 regular = False
-            elif n >= t.cap and t.end_codes.get(volume.GetName()) != END_CODES["guide"]:
-                # stopped after reflection cap + 1, or absorbed at the hit that would have been it
+            elif n == t.cap and t.end_codes.get(volume.GetName()) != END_CODES["guide"]:
+                # absorbed at the hit that would have been reflection cap + 1: lost at the cap
                 t.outcome[i], t.nref[i], t.end[i] = OUT_LIMIT, t.cap, END_CODES["limit"]
             else:                            # absorbed: on a surface (REFLECTIVITY, EFFICIENCY) or in a bulk
                 t.outcome[i], t.nref[i] = OUT_ABSORBED, n

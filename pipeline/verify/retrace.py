@@ -41,7 +41,7 @@ def shaped_trap(design, mesh_path: Path | None) -> Path | None:
     """The trap.gdml next to the part, when geometry.json vouches for both files and the optics match."""
     import hashlib
 
-    from pipeline.geometry.gdml import design_tables, surface_tables
+    from pipeline.geometry.gdml import DICHROIC_SUFFIX, design_tables, dichroic_table, is_dichroic, surface_tables
 
     if mesh_path is None:
         return None
@@ -62,6 +62,10 @@ def shaped_trap(design, mesh_path: Path | None) -> Path | None:
         return None
     if surface_tables(trap) != design_tables(design):
         return None
+    if is_dichroic(design):
+        table = trap.with_suffix(DICHROIC_SUFFIX)
+        if not table.is_file() or table.read_bytes() != dichroic_table(design):
+            return None
     return trap
 
 

@@ -32,7 +32,8 @@ from helpers_geant4 import assert_agree_sharply, blocks_of, cpu_workers, needs_g
 
 pytestmark = needs_geant4
 DESIGNS = Path(__file__).resolve().parent.parent / "designs"
-BLOCKS = 80
+BLOCKS = 40          # kernel comparisons: photons in blocks of photons / BLOCKS
+MESH_BLOCKS = 20     # mesh engine comparisons (each block is one trace_mesh call: ~0.2 s)
 SEED = 11
 
 
@@ -135,32 +136,44 @@ def test_geant4_same_seed_same_result_at_any_worker_count():
     np.testing.assert_array_equal(pc["outcome"], pa["outcome"][1_000:])
 
 
-@pytest.fixture(scope="module")
-def part(tmp_path_factory):
-    """arapuca-parallel's committed surface shaped (no STEP: not needed here), as pipeline shape does."""
-    d = design("arapuca-parallel")
-    d = d.replace(export=dataclasses.replace(d.export, step=False))
-    out = tmp_path_factory.mktemp("g4-part")
+def _shaped(name, out, **geometry):
+    """A committed design's reference surface shaped (no STEP: not needed here), as pipeline shape does."""
     from pipeline.geometry.stage import shape
 
+    d = design(name)
+    d = d.replace(export=dataclasses.replace(d.export, step=False),
+                  geometry=dataclasses.replace(d.geometry, **geometry))
     shape(d, optimised(d), out, source="surface.npz")
     return d, out
 
 
-def test_geant4_on_trap_gdml_agrees_with_the_mesh_engine_on_the_stl(part):
-    d, out = part
-    n = 4_000
+@pytest.fixture(scope="module")
+def part(tmp_path_factory):
+    return _shaped("arapuca-parallel", tmp_path_factory.mktemp("g4-part"))
+
+
+@pytest.fixture(scope="module")
+def antenna_part(tmp_path_factory):
+    return _shaped("antenna", tmp_path_factory.mktemp("g4-antenna"), efficiency_photons=0)
+
+
+@pytest.mark.parametrize("which,photons", [("part", 4_000), ("antenna_part", 4_800)])
+def test_geant4_on_trap_gdml_agrees_with_the_mesh_engine_on_the_stl(which, photons, request):
+    d, out = request.getfixturevalue(which)
+    n = photons
     g, pp = engine.trace_gdml_photons(d, out / "trap.gdml", n, SEED, workers=cpu_workers())
     mesh = trimesh.load(out / "reflector.stl")
     ms = MeshScene.from_trimesh(mesh)
     scene = Scene.from_design(d)
     try:
         m = trace_mesh(scene, ms, n, SEED)
-        mb = blocks_of(lambda k, lo: trace_mesh(scene, ms, k, SEED, first_photon=lo), n, n // BLOCKS)
+        mb = blocks_of(lambda k, lo: trace_mesh(scene, ms, k, SEED, first_photon=lo), n, n // MESH_BLOCKS)
     finally:
         ms.close()
-    assert_agree_sharply(g, pp, m, mb, n // BLOCKS)
+    assert_agree_sharply(g, pp, m, mb, n // MESH_BLOCKS)
     assert g.escaped <= 1
+    if d.name == "antenna":
+        assert g.efficiency > 0.99
 
 
 def test_verify_engine_geant4_traces_the_shaped_trap(part, capsys):

@@ -14,6 +14,10 @@ from pipeline.schema import at_least, in_range, length, non_negative, one_of, po
 @dataclass(frozen=True)
 class VerifySettings:
     photons: int = setting(1_000_000, at_least(1), "photons for the re-trace of the exported part")
+    geant4_photons: int = setting(
+        20_000, at_least(1),
+        "photons for the re-trace with --engine geant4 (Geant4 traces ~1,000 photons/s on an ARAPUCA "
+        "part on 2 cores: docs/benchmarks.md)")
     seed: int = setting(
         2, at_least(0),
         "photon seed of the re-trace (differs from the optimiser's claim seeds, so the samples are independent)")

@@ -116,7 +116,8 @@ def verify(design, mesh_path, photons: int | None = None, seed: int | None = Non
     mesh_path : path
         reflector.stl (or .3mf, .obj, ...) or reflector.step, in the box frame.
     photons, seed : int, optional
-        Re-trace photons and seed (default: the design's ``[verify]``).
+        Re-trace photons and seed (default: the design's ``[verify]``:
+        ``photons``, or ``geant4_photons`` with ``engine="geant4"``).
     claim : path, optional
         surface.json or geometry.json holding the claim (default: the ones
         next to the mesh).
@@ -141,7 +142,9 @@ def verify(design, mesh_path, photons: int | None = None, seed: int | None = Non
         Unreadable part or claim, bad photons/seed.
     """
     v = design.verify
-    photons = v.photons if photons is None else int(photons)
+    if photons is None:
+        photons = v.geant4_photons if engine == "geant4" else v.photons
+    photons = int(photons)
     seed = v.seed if seed is None else int(seed)
     if photons < 1:
         raise InputError("command line", "--photons", f"must be >= 1, got {photons}")

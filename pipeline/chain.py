@@ -10,7 +10,7 @@ their inputs may have changed.
 
 from __future__ import annotations
 
-import csv
+import json
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -38,15 +38,20 @@ class RunSummary:
 
 
 def initial_best(run_dir: Path) -> float | None:
-    """Best (noisy) fitness of the initial population, from history.csv's generation 0."""
-    path = Path(run_dir) / "history.csv"
+    """Efficiency of the initial best on the final re-trace's fresh photons (surface.json).
+
+    Not history.csv's generation-0 maximum: that is the luckiest of the
+    initial population on the photons that chose it, biased upwards.
+    """
+    path = Path(run_dir) / "surface.json"
     if not path.is_file():
         return None
-    with open(path, newline="") as fh:
-        for row in csv.DictReader(fh):
-            if row.get("generation") == "0":
-                return float(row["best"])
-    return None
+    try:
+        initial = json.loads(path.read_text(encoding="utf-8")).get("initial") or {}
+    except (OSError, ValueError):
+        return None
+    value = initial.get("efficiency")
+    return float(value) if isinstance(value, (int, float)) else None
 
 
 def run_design(design, out_dir, *, resume: bool = False, workers: int = 1,

@@ -17,7 +17,11 @@ def load_with_overrides(args):
     design = override_sections(design, args.assign)
     design = design.replace(ga=override(
         design.ga, source=args.design, generations=args.generations, population=args.population,
-        photons=args.photons, seed=args.seed, optimizer=args.optimizer))
+        photons=args.photons, seed=args.seed, optimizer=args.optimizer,
+        evaluations=getattr(args, "evaluations", None)))
+    problem = type(design.surface).validate_against(design.surface, design)
+    if problem:  # the optimizer chosen on the command line may not fit the chromosome
+        raise InputError(args.design, f"surface.{problem[0]}", problem[1])
     if args.workers < 1:
         raise InputError("command line", "--workers", f"must be >= 1, got {args.workers}")
     if args.scheduler is not None and not re.fullmatch(r"(tcp|tls|inproc|ucx)://\S+", args.scheduler):
@@ -38,10 +42,12 @@ def progress(design):
                   TextColumn("best {task.fields[best]}"), TimeElapsedColumn(),
                   TextColumn("ETA"), TimeRemainingColumn(), console=console,
                   transient=False) as bar:
-        task = bar.add_task(f"{design.name} ({design.ga.optimizer})",
-                            total=design.ga.generations + 1, best="-")
+        ga = design.ga
+        total = (ga.evaluations if ga.optimizer == "portfolio"
+                 else ga.population * (ga.generations_to_run() + 1))
+        task = bar.add_task(f"{design.name} ({ga.optimizer})", total=total, best="-")
 
         def on_generation(record, seconds):
-            bar.update(task, completed=record.generation + 1, best=f"{record.best:.4f}")
+            bar.update(task, completed=min(record.evaluations, total), best=f"{record.best:.4f}")
 
         yield on_generation

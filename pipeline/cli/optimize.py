@@ -13,11 +13,14 @@ import argparse
 def add_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("design", help="the design file (TOML)")
     p.add_argument("--out", required=True, metavar="DIR", help="run folder to write")
-    p.add_argument("--generations", type=int, metavar="G", help="override [ga] generations")
-    p.add_argument("--population", type=int, metavar="P", help="override [ga] population")
+    p.add_argument("--evaluations", type=int, metavar="N",
+                   help="override [ga] evaluations: the run's budget of fitness evaluations")
+    p.add_argument("--generations", type=int, metavar="G", help="override [ga] generations (ga, cmaes)")
+    p.add_argument("--population", type=int, metavar="P", help="override [ga] population (ga, cmaes)")
     p.add_argument("--photons", type=int, metavar="N", help="override [ga] photons per evaluation")
     p.add_argument("--seed", type=int, metavar="S", help="override [ga] seed")
-    p.add_argument("--optimizer", choices=("ga", "cmaes"), help="override [ga] optimizer")
+    p.add_argument("--optimizer", choices=("portfolio", "ga", "cmaes"),
+                   help="override [ga] optimizer (default portfolio; ga: the paper's operators)")
     p.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE", dest="assign",
                    help="override any [surface] or [ga] setting, e.g. --set surface.basis=legendre "
                         "--set ga.elite_pool=false (TOML values; repeatable)")

@@ -67,7 +67,7 @@ def render(s) -> str:
     o = s.optimised
     lines = [
         f"{s.design} -> {s.out_dir}",
-        f"  initial best        {s.initial_best:.4f} (selection photons, noisy)" if s.initial_best is not None
+        f"  initial best        {s.initial_best:.4f} (on the re-trace's fresh photons)" if s.initial_best is not None
         else "  initial best        n/a",
         f"  optimised surface   {eff(o)}, generation {o['generation']}, {o['evaluations']} evaluations",
         f"  exported part       {eff(s.exported)}" + _versus(s.exported, o),

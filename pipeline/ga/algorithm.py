@@ -8,12 +8,17 @@ test, and breeds the next population:
 2. survival: truncation to the top fraction (`selection.truncation`);
 3. elitism: the best `elites` are copied unchanged -- and evaluated again
    with the next generation's photons, so a lucky draw does not stay on top.
-   With ``elite_pool`` (the default) an elite keeps its samples: its
+   With ``elite_pool`` (ours, the default) an elite keeps its samples: its
    fitness is the mean over every generation it has been evaluated in, so it
-   sharpens with age, and a child takes an elite's place only when it beats
-   the weakest elite in the one-sided sign test over this generation's M
-   paired batches (p < ``displace_alpha``).  Without it (the paper) the
-   elites are simply the top of this generation's ranking;
+   sharpens with age.  The best child of a generation becomes the
+   *challenger*: it is carried unchanged into the next generation and takes
+   the weakest elite's place only if it beats it there, in the one-sided
+   sign test over that generation's M paired batches (p < ``displace_alpha``).
+   One test per generation, on photons that did not choose the challenger:
+   testing every child on the photons that ranked it (as this GA first did)
+   let a child exactly as good as the elites displace one in about 40 % of
+   generations.  Without pooling the elites are simply the top of this
+   generation's ranking;
 4. mating: survivors choose partners with probability proportional to
    fitness (`mating.fitness_proportional_pairs`);
 5. recombination: Toledo blend crossover (`crossover.toledo_crossover`);
@@ -78,6 +83,9 @@ class GeneticAlgorithm:
         self.elite_count = 0
         self.elite_sum = np.zeros(0)
         self.elite_n = np.zeros(0, dtype=np.int64)
+        # Row `elite_count` is the challenger when there is one (elite_pool only).
+        self.challenger = False
+        self.displacements = 0
 
     # ---- ask / tell ---------------------------------------------------------
 
@@ -98,8 +106,10 @@ class GeneticAlgorithm:
         order = sign_test.rank(samples)
         self.generation += 1
         self.evaluations += P
+        challenger = -1
         if self.settings.elite_pool and self.settings.elites > 0:
             elites, pooled_sum, pooled_n = self._pooled_elites(samples, fitness, order)
+            challenger = self._next_challenger(order, elites)
             pooled = pooled_sum / pooled_n
             best = int(np.argmax(pooled))
             self.best_genes = self.genes[elites[best]].copy()
@@ -111,7 +121,10 @@ class GeneticAlgorithm:
             self.best_fitness = float(fitness[order[0]])
         record = GenerationRecord(self.generation, self.best_fitness, float(fitness.mean()),
                                   float(fitness.std()), self.evaluations)
-        self.genes = self._breed(order, fitness, elites)
+        if challenger >= 0 and elites.size >= self.genes.shape[0] - 1:
+            challenger = -1          # no room beside the elites
+        self.genes = self._breed(order, fitness, elites, challenger)
+        self.challenger = challenger >= 0
         self.elite_count = int(elites.size)
         self.elite_sum = np.asarray(pooled_sum, dtype=np.float64)
         self.elite_n = np.asarray(pooled_n, dtype=np.int64)
@@ -121,44 +134,58 @@ class GeneticAlgorithm:
         """Next elites (population indices) with their pooled fitness sums and counts.
 
         The carried elites (rows ``0 .. elite_count-1``) add this generation's
-        fitness to their pool.  Children, best first by the sign-test rank,
-        fill free elite places, then each may displace the elite of lowest
-        pooled fitness if it beats it significantly (`sign_test.sign_p_greater`
-        over this generation's paired batches, p < ``displace_alpha``).
+        fitness to their pool.  The challenger (row ``elite_count``, when
+        there is one) takes a free elite place, or displaces the elite of
+        lowest pooled fitness if it beats it significantly on this
+        generation's paired batches (`sign_test.sign_p_greater`, p <
+        ``displace_alpha``).  Free places left (the first generations) go to
+        the best of this generation's ranking.
         """
         E, k = self.settings.elites, self.elite_count
         idx = list(range(k))
         total = list(self.elite_sum + fitness[:k])
         count = list(self.elite_n + 1)
-        for c in order:
-            c = int(c)
-            if c < k:
-                continue
-            if len(idx) >= E:
-                if E == 0:
-                    break
+        if self.challenger:
+            c = k
+            if len(idx) < E:
+                idx.append(c), total.append(float(fitness[c])), count.append(1)
+            else:
                 weakest = int(np.argmin(np.array(total) / np.array(count)))
-                w = idx[weakest]
-                if sign_test.sign_p_greater(samples[c], samples[w]) >= self.settings.displace_alpha:
-                    continue
-                del idx[weakest], total[weakest], count[weakest]
-            idx.append(c)
-            total.append(float(fitness[c]))
-            count.append(1)
+                if sign_test.sign_p_greater(samples[c], samples[idx[weakest]]) < self.settings.displace_alpha:
+                    del idx[weakest], total[weakest], count[weakest]
+                    idx.append(c), total.append(float(fitness[c])), count.append(1)
+                    self.displacements += 1
+        for c in order:
+            if len(idx) >= E:
+                break
+            c = int(c)
+            if c not in idx:
+                idx.append(c), total.append(float(fitness[c])), count.append(1)
         return np.array(idx, dtype=np.intp), np.array(total), np.array(count, dtype=np.int64)
 
+    def _next_challenger(self, order, elites) -> int:
+        """The best-ranked individual of this generation that is not an elite (-1: none)."""
+        taken = set(int(e) for e in elites)
+        for c in order:
+            if int(c) not in taken:
+                return int(c)
+        return -1
+
     def stop(self) -> bool:
-        return self.generation >= self.settings.generations
+        return self.generation >= self.settings.generations_to_run()
 
     def result(self) -> tuple[np.ndarray, float]:
         """(genes, fitness) of the best individual of the last generation told."""
         return self.best_genes.copy(), self.best_fitness
 
-    def _breed(self, order: np.ndarray, fitness: np.ndarray, elite_idx: np.ndarray) -> np.ndarray:
+    def _breed(self, order: np.ndarray, fitness: np.ndarray, elite_idx: np.ndarray,
+               challenger: int = -1) -> np.ndarray:
         s = self.settings
         P = self.genes.shape[0]
         survivors = selection.truncation(order, s.survival)
         elites = self.genes[elite_idx[:s.elites]]
+        if challenger >= 0:
+            elites = np.concatenate([elites, self.genes[challenger][None]])
         n_children = P - elites.shape[0]
         pairs = mating.fitness_proportional_pairs(fitness[survivors], (n_children + 1) // 2, self.rng)
         parents = self.genes[survivors]
@@ -175,7 +202,8 @@ class GeneticAlgorithm:
                   "mutation_size": self.mutation_size, "elite_sum": self.elite_sum,
                   "elite_n": self.elite_n}
         meta = {"generation": self.generation, "evaluations": self.evaluations,
-                "best_fitness": self.best_fitness, "rng": self.rng.bit_generator.state}
+                "best_fitness": self.best_fitness, "rng": self.rng.bit_generator.state,
+                "challenger": self.challenger, "displacements": self.displacements}
         return arrays, meta
 
     @classmethod
@@ -190,4 +218,6 @@ class GeneticAlgorithm:
         ga.elite_sum = np.array(arrays["elite_sum"], dtype=np.float64)
         ga.elite_n = np.array(arrays["elite_n"], dtype=np.int64)
         ga.elite_count = int(ga.elite_sum.size)
+        ga.challenger = bool(meta["challenger"])
+        ga.displacements = int(meta["displacements"])
         return ga

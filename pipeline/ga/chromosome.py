@@ -156,12 +156,44 @@ class LegendreChromosome:
             raise ValueError(f"expected genes of shape (..., {self.size}), got {genes.shape}")
         return np.tensordot(genes, self.basis, axes=([-1], [0]))
 
+    def _map(self, other: "LegendreChromosome") -> tuple[np.ndarray, np.ndarray]:
+        """Indices (here, in other) of the (degree x, degree y) terms both chromosomes hold."""
+        if (other.nx, other.ny) != (self.nx, self.ny):
+            raise ValueError(f"expected a chromosome on the same {self.nx} x {self.ny} grid, "
+                             f"got {other.nx} x {other.ny}")
+        where = {tuple(d): k for k, d in enumerate(other.degrees)}
+        mine = [k for k, d in enumerate(self.degrees) if tuple(d) in where]
+        return np.array(mine, dtype=np.intp), np.array([where[tuple(self.degrees[k])] for k in mine],
+                                                       dtype=np.intp)
+
+    def embed(self, genes: np.ndarray, coarse: "LegendreChromosome") -> np.ndarray:
+        """Genes ``(..., G_coarse)`` of a chromosome with fewer terms as genes of this one.
+
+        The same surface exactly: the terms this chromosome adds get 0
+        (coarse-to-fine refinement starts where the coarse search ended).
+        """
+        genes = np.asarray(genes, dtype=np.float64)
+        mine, theirs = self._map(coarse)
+        if mine.size != coarse.size:
+            raise ValueError(f"expected a coarser chromosome (modes <= {self.modes}), got modes = {coarse.modes}")
+        out = np.zeros(genes.shape[:-1] + (self.size,))
+        out[..., mine] = genes[..., theirs]
+        return out
+
+    def project_to(self, genes: np.ndarray, coarse: "LegendreChromosome") -> np.ndarray:
+        """Genes of this chromosome truncated to `coarse`'s terms (exact when the rest are 0)."""
+        genes = np.asarray(genes, dtype=np.float64)
+        mine, theirs = self._map(coarse)
+        out = np.zeros(genes.shape[:-1] + (coarse.size,))
+        out[..., theirs] = genes[..., mine]
+        return out
+
 
 BASES = ("fft", "legendre")
 
 
-def make_chromosome(surface):
-    """The chromosome of a design's ``[surface]`` section (`basis`, `nx`, `ny`, `modes`)."""
-    if surface.basis == "legendre":
-        return LegendreChromosome(surface.nx, surface.ny, surface.modes)
-    return FourierChromosome(surface.nx, surface.ny, surface.modes)
+def make_chromosome(basis: str, nx: int, ny: int, modes: int):
+    """The chromosome `basis` ("fft" or "legendre") on an ``nx x ny`` grid with `modes`."""
+    if basis == "legendre":
+        return LegendreChromosome(nx, ny, modes)
+    return FourierChromosome(nx, ny, modes)

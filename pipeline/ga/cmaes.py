@@ -127,10 +127,18 @@ class CMAES:
                                 float(fitness.std()), self.evaluations)
 
     def stop(self) -> bool:
-        return self.generation >= self.settings.generations
+        return self.generation >= self.settings.generations_to_run()
 
-    def result(self) -> tuple[np.ndarray, float]:
-        return self.best_genes.copy(), self.best_fitness
+    def result(self) -> tuple[np.ndarray, float | None]:
+        """The search distribution's mean (pycma's ``xfavorite``) and None (it was not traced).
+
+        Not the best of the last population: that is the luckiest draw of P
+        noisy evaluations, while the mean is the estimate CMA-ES converges
+        to.  Before the first CMA-ES generation: the best initial individual.
+        """
+        if self.es is None or not self._told:
+            return self.best_genes.copy(), self.best_fitness
+        return np.array(self.es.result.xfavorite, dtype=np.float64), None
 
     def state(self) -> tuple[dict[str, np.ndarray], dict]:
         P = self.initial.shape[0]

@@ -42,7 +42,7 @@ class Evaluator:
     x : (nx,) float, mm
     y : (ny,) float, mm
     photons : int
-        Photons per individual per generation.
+        Photons per individual per generation (a call may ask for another count).
     batches : int
         M, the paired samples per individual (`photons` must split evenly).
     """
@@ -55,17 +55,25 @@ class Evaluator:
         self.y = np.ascontiguousarray(y, dtype=np.float64)
         self.photons, self.batches = int(photons), int(batches)
 
-    def detected(self, zs: np.ndarray, seed: int) -> np.ndarray:
+    def detected(self, zs: np.ndarray, seed: int, photons: int) -> np.ndarray:
         raise NotImplementedError
 
-    def samples(self, zs: np.ndarray, seed: int) -> np.ndarray:
-        """Fitness per batch ``(P, M)``: detected / photons-per-batch."""
+    def samples(self, zs: np.ndarray, seed: int, photons: int | None = None) -> np.ndarray:
+        """Fitness per batch ``(P, M)``: detected / photons-per-batch.
+
+        ``photons`` (default: the evaluator's) must split into the M batches.
+        """
         zs = np.ascontiguousarray(zs, dtype=np.float64)
         expected = (self.y.size, self.x.size)
         if zs.ndim != 3 or zs.shape[1:] != expected:
             raise ValueError(f"expected zs of shape (P, {expected[0]}, {expected[1]}), got {zs.shape}")
-        det = self.detected(zs, int(seed))
-        return det / (self.photons // self.batches)
+        photons = self.photons if photons is None else int(photons)
+        if photons % self.batches:
+            raise ValueError(f"expected photons divisible by batches, got {photons} and {self.batches}")
+        if zs.shape[0] == 0:
+            return np.zeros((0, self.batches))
+        det = self.detected(zs, int(seed), photons)
+        return det / (photons // self.batches)
 
     def close(self) -> None:
         pass
@@ -93,12 +101,12 @@ class LocalEvaluator(Evaluator):
                 self.workers, mp_context=multiprocessing.get_context("spawn"),
                 initializer=_set_threads, initargs=(threads,))
 
-    def detected(self, zs, seed):
+    def detected(self, zs, seed, photons):
         if self._pool is None:
-            return evaluate_chunk(self.scene, self.x, self.y, zs, self.photons, seed, self.batches)
+            return evaluate_chunk(self.scene, self.x, self.y, zs, photons, seed, self.batches)
         chunks = np.array_split(np.arange(zs.shape[0]), self.workers)
         futures = [self._pool.submit(evaluate_chunk, self.scene, self.x, self.y, zs[c],
-                                     self.photons, seed, self.batches) for c in chunks if c.size]
+                                     photons, seed, self.batches) for c in chunks if c.size]
         return np.concatenate([f.result() for f in futures])
 
     def close(self):
@@ -129,11 +137,11 @@ class DaskEvaluator(Evaluator):
         self.client = Client(address, timeout=CONNECT_TIMEOUT_S if timeout is None else timeout)
         self._scene = self.client.scatter(scene, broadcast=True)
 
-    def detected(self, zs, seed):
+    def detected(self, zs, seed, photons):
         threads = sum(self.client.nthreads().values()) or 1
         chunks = [c for c in np.array_split(np.arange(zs.shape[0]), threads) if c.size]
         futures = [self.client.submit(evaluate_chunk, self._scene, self.x, self.y, zs[c],
-                                      self.photons, seed, self.batches, pure=False)
+                                      photons, seed, self.batches, pure=False)
                    for c in chunks]
         return np.concatenate(self.client.gather(futures))
 

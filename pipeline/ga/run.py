@@ -31,8 +31,9 @@ from pipeline.atomic import write_json
 from pipeline.errors import InputError
 from pipeline.ga import checkpoint, history
 from pipeline.ga.algorithm import GenerationRecord, GeneticAlgorithm
-from pipeline.ga.bounds import clip_heights, height_floor
 from pipeline.ga.chromosome import FourierChromosome, LegendreChromosome, make_chromosome
+from pipeline.ga.fabrication import FabricationLimits
+from pipeline.ga.portfolio import Portfolio, Request
 from pipeline.ga.population import (focused_radii, focused_sections, plane_heights,
                                    sphere_radii, sphere_sections)
 from pipeline.surface_io import Heightfield, save_surface
@@ -59,26 +60,38 @@ def retrace_seed(seed: int) -> int:
     return _seed(seed, 2)
 
 
+def plane_scan_seed(seed: int) -> int:
+    """The independent seed of the final scan for the best flat plane."""
+    return _seed(seed, 6)
+
+
 @dataclass(frozen=True)
 class Problem:
-    """The grid, chromosome and height bounds of a design: genes -> heightfields."""
+    """The grid, chromosome and fabrication limits of a design (ga, cmaes): genes -> heightfields."""
 
     design: object
     x: np.ndarray
     y: np.ndarray
     chromosome: FourierChromosome | LegendreChromosome
-    floor: np.ndarray
+    limits: FabricationLimits
 
     @classmethod
     def from_design(cls, design) -> "Problem":
         s = design.surface
         x = np.linspace(0.0, design.box.width, s.nx)
         y = np.linspace(0.0, design.box.depth, s.ny)
-        return cls(design, x, y, make_chromosome(s), height_floor(design, x, y))
+        basis, modes = s.resolved(design.ga.optimizer)
+        return cls(design, x, y, make_chromosome(basis, s.nx, s.ny, modes),
+                   FabricationLimits.from_design(design, x, y))
+
+    @property
+    def floor(self) -> np.ndarray:
+        """Lowest allowed height at each node, ``(ny, nx)`` mm."""
+        return self.limits.lower
 
     def heights(self, genes: np.ndarray) -> np.ndarray:
         """Valid heightfields ``(P, ny, nx)`` (or ``(ny, nx)``) of genes ``(P, G)`` (or ``(G,)``)."""
-        return clip_heights(self.chromosome.decode(genes), self.floor, self.design.box.height)
+        return self.limits.project(self.chromosome.decode(genes))
 
     def initial_genes(self, population: int) -> np.ndarray:
         """Chromosomes of the initial spherical sections (`[ga] initial`), ``(P, G)``."""
@@ -96,6 +109,70 @@ class Problem:
         return self.chromosome.encode(z)
 
 
+class GenesLoop:
+    """The GA or pycma's CMA-ES behind the driver's Request protocol.
+
+    They ask for genes on a fixed chromosome and `photons` per evaluation;
+    this turns genes into heightfields and remembers the initial best.
+    """
+
+    def __init__(self, inner, problem: Problem):
+        self.inner = inner
+        self.problem = problem
+        self.kind = inner.kind
+        self._asked = None
+        self.initial_genes = None
+        self.initial_fitness = float("nan")
+
+    generation = property(lambda self: self.inner.generation)
+    evaluations = property(lambda self: self.inner.evaluations)
+
+    def stop(self) -> bool:
+        return self.inner.generation >= self.problem.design.ga.generations_to_run()
+
+    def ask(self) -> Request:
+        ga = self.problem.design.ga
+        self._asked = self.inner.ask()
+        return Request(self.problem.heights(self._asked), ga.photons,
+                       photon_seed(ga.seed, self.inner.generation + 1))
+
+    def tell(self, samples, reevaluate=None) -> GenerationRecord:
+        first = self.inner.generation < 0
+        genes_fn = None
+        if reevaluate is not None:
+            g = self.inner.generation + 1
+            seed = reevaluation_seed(self.problem.design.ga.seed, g)
+
+            def genes_fn(genes):
+                return reevaluate(self.problem.heights(np.asarray(genes)), seed)
+        if first:
+            k = int(np.argmax(np.asarray(samples).mean(axis=1)))
+            self.initial_genes = np.array(self._asked[k])
+            self.initial_fitness = float(np.asarray(samples)[k].mean())
+        return self.inner.tell(samples, reevaluate=genes_fn)
+
+    def result(self):
+        return self.inner.result()
+
+    def heights(self, genes) -> np.ndarray:
+        return self.problem.heights(genes)
+
+    def initial(self):
+        return self.initial_genes, self.initial_fitness
+
+    def state(self):
+        arrays, meta = self.inner.state()
+        arrays = dict(arrays)
+        if self.initial_genes is not None:
+            arrays["loop_initial_genes"] = self.initial_genes
+        return arrays, meta | {"initial_fitness": self.initial_fitness}
+
+    def restore_initial(self, arrays: dict, meta: dict) -> None:
+        if "loop_initial_genes" in arrays:
+            self.initial_genes = np.array(arrays["loop_initial_genes"], dtype=np.float64)
+        self.initial_fitness = float(meta.get("initial_fitness", float("nan")))
+
+
 @dataclass(frozen=True)
 class OptimizeResult:
     surface: Heightfield
@@ -109,9 +186,12 @@ class OptimizeResult:
 
 
 def fingerprint(design) -> dict:
-    """What a checkpoint must match to be resumed (everything but the budget)."""
+    """What a checkpoint must match to be resumed (everything but the budget of ga / cmaes)."""
     ga = dataclasses.asdict(design.ga)
-    for key in ("generations", "retrace_photons"):
+    budget = ("generations", "retrace_photons")
+    if design.ga.optimizer != "portfolio":
+        budget += ("evaluations",)
+    for key in budget:
         ga.pop(key)
     return json.loads(json.dumps({
         "box": dataclasses.asdict(design.box), "sensor": dataclasses.asdict(design.sensor),
@@ -119,24 +199,38 @@ def fingerprint(design) -> dict:
         "surface": dataclasses.asdict(design.surface), "ga": ga}))
 
 
-def _new_optimizer(design, problem: Problem):
+def _grid(design) -> tuple[np.ndarray, np.ndarray]:
+    s = design.surface
+    return np.linspace(0.0, design.box.width, s.nx), np.linspace(0.0, design.box.depth, s.ny)
+
+
+def _new_optimizer(design):
     ga = design.ga
+    rng = np.random.default_rng(np.random.SeedSequence(ga.seed, spawn_key=(0,)))
+    if ga.optimizer == "portfolio":
+        return Portfolio(design, *_grid(design), rng)
+    problem = Problem.from_design(design)
     genes = problem.initial_genes(ga.population)
     if ga.optimizer == "cmaes":
         from pipeline.ga.cmaes import CMAES
-        return CMAES(genes, ga, ga.sigma * design.box.height, _seed(ga.seed, 3) or 1)
-    rng = np.random.default_rng(np.random.SeedSequence(ga.seed, spawn_key=(0,)))
+        return GenesLoop(CMAES(genes, ga, ga.sigma * design.box.height, _seed(ga.seed, 3) or 1), problem)
     from pipeline.ga.mutation import per_gene_size
     size = per_gene_size(ga.mutation_size * design.box.height, problem.chromosome.levels,
                          ga.mutation_decay)
-    return GeneticAlgorithm(genes, ga, size, rng)
+    return GenesLoop(GeneticAlgorithm(genes, ga, size, rng), problem)
 
 
 def _restore(design, arrays, meta):
+    if meta["optimizer"] == "portfolio":
+        return Portfolio.restore(design, *_grid(design), arrays, meta["state"])
+    problem = Problem.from_design(design)
     if meta["optimizer"] == "cmaes":
         from pipeline.ga.cmaes import CMAES
-        return CMAES.restore(arrays, meta["state"], design.ga)
-    return GeneticAlgorithm.restore(arrays, meta["state"], design.ga)
+        loop = GenesLoop(CMAES.restore(arrays, meta["state"], design.ga), problem)
+    else:
+        loop = GenesLoop(GeneticAlgorithm.restore(arrays, meta["state"], design.ga), problem)
+    loop.restore_initial(arrays, meta["state"])
+    return loop
 
 
 def check_resume(design, out_dir: Path) -> tuple[dict, dict]:
@@ -191,16 +285,19 @@ def optimize(design, out_dir: str | Path, *, resume: bool = False, workers: int 
         raise InputError(str(out_dir), None, "--out exists and is not a folder")
     state = check_resume(design, out_dir) if resume else None
 
-    problem = Problem.from_design(design)
+    x, y = _grid(design)
     scene = Scene.from_design(design)
     own_evaluator = evaluator is None
     if own_evaluator:
         from pipeline.ga.evaluate import make_evaluator
         try:
-            evaluator = make_evaluator(scene, problem.x, problem.y, ga.photons, ga.batches,
+            evaluator = make_evaluator(scene, x, y, ga.photons, ga.batches,
                                        workers=workers, scheduler=scheduler)
         except (OSError, TimeoutError) as exc:
             raise InputError("command line", "--scheduler", f"cannot reach {scheduler}: {exc}") from None
+
+    def reevaluate(zs, seed):
+        return evaluator.samples(zs, seed).mean(axis=1)
 
     try:
         out_dir.mkdir(parents=True, exist_ok=True)
@@ -212,19 +309,14 @@ def optimize(design, out_dir: str | Path, *, resume: bool = False, workers: int 
             history.truncate(hist_path, opt.generation)
             log.info("resuming %s after generation %d", out_dir, opt.generation)
         else:
-            opt = _new_optimizer(design, problem)
+            opt = _new_optimizer(design)
             elapsed0 = 0.0
             history.start(hist_path)
         t0 = time.perf_counter()
         fp = fingerprint(design)
         while not opt.stop():
-            genes = opt.ask()
-            samples = evaluator.samples(problem.heights(genes), photon_seed(ga.seed, opt.generation + 1))
-            reseed = reevaluation_seed(ga.seed, opt.generation + 1)
-
-            def reevaluate(genes_, reseed=reseed):
-                return evaluator.samples(problem.heights(np.asarray(genes_)), reseed).mean(axis=1)
-
+            req = opt.ask()
+            samples = evaluator.samples(req.heights, req.seed, req.photons)
             record = opt.tell(samples, reevaluate=reevaluate)
             seconds = elapsed0 + time.perf_counter() - t0
             history.append(hist_path, record, seconds)
@@ -233,20 +325,71 @@ def optimize(design, out_dir: str | Path, *, resume: bool = False, workers: int 
                 "optimizer": opt.kind, "fingerprint": fp, "seconds": seconds, "state": opt_meta})
             if on_generation is not None:
                 on_generation(record, seconds)
-        return _finish(design, problem, scene, opt, out_dir)
+        return _finish(design, scene, opt, x, y, out_dir)
     finally:
         if own_evaluator:
             evaluator.close()
 
 
-def _finish(design, problem: Problem, scene, opt, out_dir: Path) -> OptimizeResult:
-    from pipeline.trace.kernel import trace_heightfield
+#: Batches of the final re-trace's paired comparisons (initial best, best plane).
+FINAL_BATCHES = 100
+#: Planes of the final scan for the best flat plane, and photons each.
+PLANE_SCAN = 16
+PLANE_SCAN_PHOTONS = 10_000
+
+
+def best_plane(design, scene, x, y, seed: int) -> tuple[np.ndarray, float]:
+    """The best flat plane (with the sensor skirts), scanned on fresh photons: (heights, mm)."""
+    from pipeline.trace.kernel import trace_population
+
+    limits = FabricationLimits.from_design(design, x, y)
+    H = design.box.height
+    levels = np.linspace(float(limits.lower.min()), H, PLANE_SCAN)
+    tops = [min(s.center[1] + s.size[1] / 2, H) for s in _sensors(design) if s.face != "window"]
+    levels = np.unique(np.concatenate([levels, tops]))
+    zs = limits.project(np.broadcast_to(levels[:, None, None], (levels.size, y.size, x.size)))
+    res = trace_population(scene, x, y, zs, PLANE_SCAN_PHOTONS, seed)
+    k = int(np.argmax(res.detected))
+    return zs[k], float(levels[k])
+
+
+def _sensors(design):
+    from pipeline.ga.sensors import design_sensors
+    return design_sensors(design)
+
+
+def _versus(a: np.ndarray, b: np.ndarray, photons: int) -> dict:
+    from pipeline.ga.race import paired_difference
+
+    out = paired_difference(a, b)
+    return {"efficiency": float(b.mean()), "stderr": float(np.sqrt(max(b.mean() * (1 - b.mean()), 0) / photons)),
+            **out}
+
+
+def _finish(design, scene, opt, x, y, out_dir: Path) -> OptimizeResult:
+    from pipeline.trace.kernel import trace_heightfield, trace_population
 
     ga = design.ga
     genes, fitness = opt.result()
-    hf = Heightfield(problem.x.copy(), problem.y.copy(), problem.heights(genes))
+    hf = Heightfield(x.copy(), y.copy(), opt.heights(genes).reshape(y.size, x.size))
     seed = retrace_seed(ga.seed)
     tr = trace_heightfield(scene, hf, ga.retrace_photons, seed)
+    # the initial best and the best plane on the same fresh photons: paired comparisons
+    init_genes, init_fitness = opt.initial()
+    init_z = opt.heights(init_genes).reshape(y.size, x.size)
+    plane_z, plane_height = best_plane(design, scene, x, y, plane_scan_seed(ga.seed))
+    batches = FINAL_BATCHES if ga.retrace_photons % FINAL_BATCHES == 0 and ga.retrace_photons >= 2 * FINAL_BATCHES else 1
+    pop = trace_population(scene, x, y, np.stack([hf.z, init_z, plane_z]), ga.retrace_photons, seed, batches)
+    per_batch = pop.detected_by_batch / (ga.retrace_photons / batches)
+    is_plane = bool(np.allclose(hf.z, plane_z) or np.ptp(hf.z) == 0)
+    plane = _versus(per_batch[0], per_batch[2], ga.retrace_photons) | {"height": plane_height}
+    if batches > 1 and not is_plane:
+        plane["verdict"] = ("beats the best plane" if plane["z"] > 1.645 else
+                            "no better than the best plane" if plane["z"] > -1.645 else
+                            "worse than the best plane")
+    else:
+        plane["verdict"] = "the result is the best plane" if is_plane else "not tested (too few photons)"
+    initial = _versus(per_batch[0], per_batch[1], ga.retrace_photons) | {"selection_fitness": init_fitness}
     summary = {
         "design": design.name,
         "efficiency": tr.efficiency,
@@ -255,6 +398,8 @@ def _finish(design, problem: Problem, scene, opt, out_dir: Path) -> OptimizeResu
         "seed": seed,
         "generation": int(opt.generation),
         "evaluations": int(opt.evaluations),
+        "initial": initial,
+        "versus_best_plane": plane,
         "made_by": {
             "stage": "optimize",
             "optimizer": opt.kind,
@@ -262,13 +407,16 @@ def _finish(design, problem: Problem, scene, opt, out_dir: Path) -> OptimizeResu
             "selection_fitness": fitness,
             "selection_photons": ga.photons,
             "grid": [design.surface.nx, design.surface.ny],
-            "genes": int(genes.size),
+            "genes": int(np.asarray(genes).size),
             "surface": dataclasses.asdict(design.surface),
             "ga": dataclasses.asdict(design.ga),
             "pipeline": __version__,
         },
     }
+    if getattr(opt, "log", None):
+        summary["made_by"]["log"] = opt.log
     save_surface(out_dir / "surface.npz", hf)
+    save_surface(out_dir / "initial.npz", Heightfield(x.copy(), y.copy(), init_z))
     write_json(out_dir / "surface.json", summary)
     return OptimizeResult(hf, tr.efficiency, tr.stderr, int(tr.photons), int(opt.generation),
                           int(opt.evaluations), fitness, summary)

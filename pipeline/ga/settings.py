@@ -13,41 +13,68 @@ from dataclasses import dataclass
 from pipeline.errors import InputError
 from pipeline.schema import at_least, in_range, one_of, parse_section, positive, setting
 
+#: Largest grid side the optimiser accepts: a 1024 x 1024 grid is 2 M triangles per
+#: individual (about 100 MB of planes each), already more than any box needs.
+MAX_GRID_NODES = 1024
+
 
 @dataclass(frozen=True)
 class SurfaceSettings:
-    nx: int = setting(64, at_least(2), "grid nodes along x (the optimiser's default grid)")
-    ny: int = setting(64, at_least(2), "grid nodes along y")
-    basis: str = setting("fft", one_of("fft", "legendre"),
-                         "chromosome: fft (the paper's 2-D real FFT of the grid) or legendre "
-                         "(tensor-product Legendre polynomials: quadratics exact, no kink at the walls)")
-    modes: int = setting(8, at_least(0), "fft: keep the lowest K x K Fourier modes "
+    nx: int = setting(64, in_range(2, MAX_GRID_NODES), "grid nodes along x (the optimiser's default grid)")
+    ny: int = setting(64, in_range(2, MAX_GRID_NODES), "grid nodes along y")
+    basis: str = setting("auto", one_of("auto", "fft", "legendre"),
+                         "chromosome: legendre (tensor-product Legendre polynomials: non-periodic, "
+                         "quadratics exact), fft (the paper's 2-D real FFT of the grid), or auto: "
+                         "legendre for the portfolio optimiser, fft for ga and cmaes")
+    modes: int = setting(0, at_least(0), "fft: keep the lowest K x K Fourier modes "
                          "(|ky| < K, kx < K), 0 keeps every mode of the grid (the paper); "
-                         "legendre: degrees 0..K-1 per axis, K^2 genes (K >= 1)")
+                         "legendre: degrees 0..K-1 per axis, K^2 genes, 0 = 6 (the portfolio's "
+                         "fine chromosome; it searches degree <= 2 first)")
     floor: float = setting(0.02, in_range(0.0, 1.0, open_lo=True),
                            "lowest allowed height, as a fraction of the box height")
 
+    def resolved(self, optimizer: str) -> tuple[str, int]:
+        """(basis, modes) in effect for `optimizer` (``auto`` and ``modes = 0`` resolved)."""
+        basis = self.basis
+        if basis == "auto":
+            basis = "legendre" if optimizer == "portfolio" else "fft"
+        modes = self.modes
+        if basis == "legendre" and modes == 0:
+            modes = 6
+        return basis, modes
+
     @staticmethod
     def validate_against(s: "SurfaceSettings", design) -> tuple[str, str] | None:
-        if s.basis == "legendre":
-            if s.modes < 1:
-                return "modes", "the legendre basis needs modes >= 1 (degrees 0..modes-1)"
-            if s.modes > min(s.nx, s.ny):
-                return "modes", f"modes = {s.modes} exceeds the grid ({s.nx} x {s.ny} nodes)"
+        optimizer = getattr(getattr(design, "ga", None), "optimizer", "portfolio")
+        basis, modes = s.resolved(optimizer)
+        if basis == "legendre":
+            if modes > min(s.nx, s.ny):
+                return "modes", f"modes = {modes} exceeds the grid ({s.nx} x {s.ny} nodes)"
+            if optimizer == "portfolio" and min(s.nx, s.ny) < 3:
+                return "nx", "the portfolio optimiser needs a grid of at least 3 x 3 nodes"
             return None
-        if s.modes and 2 * s.modes - 1 > s.ny:
-            return "modes", f"2*modes-1 = {2 * s.modes - 1} exceeds ny = {s.ny}"
-        if s.modes and s.modes > s.nx // 2 + 1:
-            return "modes", f"modes = {s.modes} exceeds nx//2+1 = {s.nx // 2 + 1}"
+        if optimizer == "portfolio":
+            return "basis", "the portfolio optimiser uses the legendre basis (or auto)"
+        if modes and 2 * modes - 1 > s.ny:
+            return "modes", f"2*modes-1 = {2 * modes - 1} exceeds ny = {s.ny}"
+        if modes and modes > s.nx // 2 + 1:
+            return "modes", f"modes = {modes} exceeds nx//2+1 = {s.nx // 2 + 1}"
         return None
 
 
 @dataclass(frozen=True)
 class GASettings:
-    optimizer: str = setting("ga", one_of("ga", "cmaes"), "ga (the paper's) or cmaes")
-    population: int = setting(200, at_least(2), "individuals per generation (paper: 200)")
-    generations: int = setting(250, at_least(0), "generations to run")
-    photons: int = setting(2000, at_least(1), "photons per fitness evaluation")
+    optimizer: str = setting("portfolio", one_of("portfolio", "ga", "cmaes"),
+                             "portfolio (ours: physical families, coarse-to-fine CMA-ES restarts, races "
+                             "on fresh photons), ga (the paper's operators) or cmaes (pycma, a baseline)")
+    evaluations: int = setting(5000, at_least(1), "fitness evaluations the run may spend (every "
+                               "optimizer; ga and cmaes: population x (generations + 1) unless "
+                               "generations is set)")
+    population: int = setting(200, at_least(2), "ga and cmaes: individuals per generation (paper: 200)")
+    generations: int = setting(0, at_least(0), "ga and cmaes: generations after the initial one; "
+                               "0: as many as `evaluations` allows")
+    photons: int = setting(2000, at_least(1), "photons per fitness evaluation (portfolio: the most; "
+                           "it starts at a quarter and doubles as the search narrows)")
     seed: int = setting(1, at_least(0), "the run's one seed")
     batches: int = setting(10, at_least(1), "M: paired samples per individual for the sign test "
                            "(the photons are split into M equal groups)")
@@ -77,6 +104,12 @@ class GASettings:
     cma_noise: bool = setting(True, None, "cmaes: pycma's NoiseHandler (UH-CMA-ES): re-evaluate a few "
                               "individuals on fresh photons each generation, raise sigma when the ranks "
                               "are noise")
+
+    def generations_to_run(self) -> int:
+        """ga and cmaes: generations after the initial one (`generations`, or from `evaluations`)."""
+        if self.generations:
+            return self.generations
+        return max(0, -(-self.evaluations // self.population) - 1)
 
     @staticmethod
     def validate_against(s: "GASettings", design) -> tuple[str, str] | None:

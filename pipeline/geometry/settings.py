@@ -11,7 +11,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from pipeline.schema import at_least, in_range, one_of, positive, setting
+from pipeline.schema import at_least, in_range, non_negative, one_of, positive, setting
 
 
 def _pairs(v) -> str | None:
@@ -35,6 +35,15 @@ class GeometrySettings:
         "steepest the smoothed optical face may be, degrees from horizontal: steeper faces make blades "
         "thinner than min_wall where they meet the walls or each other (wins over the departure bounds, "
         "reported)")
+    min_radius: float = setting(
+        2.0, non_negative,
+        "smallest radius of curvature of the optical face, mm (a ball-end mill's radius; 0: no limit): "
+        "the optimiser proposes nothing tighter, and a surface within this and max_slope is fitted "
+        "exactly instead of smoothed")
+    sensor_clearance: float = setting(
+        1.0, non_negative,
+        "in front of a wall sensor, over its span widened by this and this deep into the box, the "
+        "optical face stays above the sensor's top edge, mm (beyond, it may fall at max_slope)")
     mesh_tolerance: float = setting(
         0.05, positive,
         "largest departure of the meshed optical face from the smoothed surface (chord error), mm")

@@ -42,6 +42,10 @@ _BISECTION_STEPS = 40
 _PENALTY_ORDER = 3
 #: Nodes this close (mm) to a clip plane are snapped onto it (exactly coplanar booleans).
 SNAP_MM = 1e-7
+#: An input that is already buildable is fitted through its nodes to within this (mm):
+#: far below any print or mill, and what a resonant design needs (a 0.35 mm rounding
+#: cost one 15 % of its light).
+EXACT_FIT_MM = 0.005
 
 
 class TensorSpline:
@@ -165,12 +169,19 @@ class SmoothingResult:
     clipped_nodes: dict = None      # {"ceiling": fraction at H, "floor": fraction at min z}
     limited_by: str = "departure bounds"   # what set the penalty: the bounds, or max_slope
     max_slope_deg: float | None = None
+    exact: bool = False             # the input was buildable as it is: fitted through its nodes
 
     def summary(self) -> dict:
+        method = ("penalised bicubic B-spline (a knot per node, integral of the squared 3rd "
+                  "derivative penalised along x and along y), largest penalty with RMS and max "
+                  "departure at the nodes within bounds, clipped to [min z, H]")
+        if self.exact:
+            method = ("already buildable (slope and curvature within the limits): the same spline "
+                      f"fitted through the nodes to {EXACT_FIT_MM:g} mm, the nodes on the clip planes "
+                      "left to the planes (the fit may pass beyond them there), clipped to [min z, H]")
         return {
-            "method": ("penalised bicubic B-spline (a knot per node, integral of the squared 3rd "
-                       "derivative penalised along x and along y), largest penalty with RMS and max departure at the nodes within "
-                       "bounds, clipped to [min z, H]"),
+            "method": method,
+            "exact": self.exact,
             "tolerance_mm": self.tolerance,
             "tolerance_is": "RMS of the departure at the grid nodes",
             "max_allowed_mm": self.max_allowed,
@@ -331,9 +342,96 @@ def _wall_slopes(make, best, hf, z, max_slope_deg: float, floors: tuple):
     return surf, res, lift["max"]
 
 
+def is_buildable(hf: Heightfield, z_hi: float, max_slope_deg: float | None,
+                 min_radius: float | None) -> bool:
+    """True when the grid is within the slope and curvature limits as it is (nothing to smooth).
+
+    The optimiser's own surfaces are (`pipeline.ga.fabrication`); the GA's rough
+    ones are not.  Nodes on the clip planes (its lowest height, the box top)
+    are cut by planes, so they do not count as curvature.
+    """
+    from pipeline.geometry.limits import max_curvature, max_slope
+
+    if max_slope_deg is None or min_radius is None or min_radius <= 0:
+        return False
+    z = np.asarray(hf.z, np.float64)
+    slope = float(max_slope(z, hf.x, hf.y)[0])
+    if slope > 1.05 * np.tan(np.radians(max_slope_deg)):
+        return False
+    return float(max_curvature(z, hf.x, hf.y, float(z.min()), z_hi)[0]) <= 1.0 / min_radius
+
+
+def _censored_fit(hf: Heightfield, z: np.ndarray, z_lo: float, z_hi: float, floors: tuple):
+    """The smoothest spline through the free nodes within EXACT_FIT_MM, clip-plane nodes censored.
+
+    A node at the box top (or the lowest height) only asks the spline to be
+    at or above (below) that plane there: the plane cuts the part, so the
+    spline may run beyond it.  Such nodes get no weight unless the fit would
+    break that; then they join the fit (a few passes of an active set).
+    The penalty is the largest (bisection on log lambda) that keeps every
+    free node within EXACT_FIT_MM.  Returns (SmoothSurface, residuals) or
+    None if even the least penalty misses (the caller then smooths).
+    """
+    import scipy.sparse as sp
+    from scipy.sparse.linalg import spsolve
+
+    ax = _axis_smoother(np.asarray(hf.x, np.float64))
+    ay = _axis_smoother(np.asarray(hf.y, np.float64))
+    Bx, Lx = sp.csr_matrix(ax[2]), sp.csr_matrix(ax[3])
+    By, Ly = sp.csr_matrix(ay[2]), sp.csr_matrix(ay[3])
+    ncx, ncy = Bx.shape[1], By.shape[1]
+    B = sp.kron(Bx, By, format="csr")                     # rows: ix * ny + iy (z.T raveled)
+    P = (sp.kron(Lx.T @ Lx, sp.identity(ncy)) + sp.kron(sp.identity(ncx), Ly.T @ Ly)).tocsr()
+    ridge = 1e-10 * sp.identity(ncx * ncy, format="csr")
+    target = z.T.ravel()
+    top = target >= z_hi - 1e-9
+    bottom = target <= z_lo + 1e-9
+    censored = top | bottom
+
+    def fit(lam: float, weight: np.ndarray):
+        W = sp.diags(weight)
+        A = (B.T @ W @ B + lam * P + ridge).tocsc()
+        coef = spsolve(A, B.T @ (weight * target)).reshape(ncx, ncy)
+        return coef, B @ coef.ravel()
+
+    def attempt(lam: float):
+        weight = (~censored).astype(np.float64)
+        for _ in range(8):
+            coef, s = fit(lam, weight)
+            broken = (top & (s < z_hi - EXACT_FIT_MM)) | (bottom & (s > z_lo + EXACT_FIT_MM))
+            broken &= weight == 0
+            if not broken.any():
+                break
+            weight[broken] = 1.0
+        free = weight > 0
+        ok = not free.any() or np.abs(s - target)[free].max() <= EXACT_FIT_MM
+        return ok, coef
+
+    lo, hi = _LOG_LAM_LO, _LOG_LAM_HI
+    ok, coef = attempt(float(np.exp(lo)))
+    if not ok:
+        return None
+    best_lam = float(np.exp(lo))
+    for _ in range(_BISECTION_STEPS):
+        mid = 0.5 * (lo + hi)
+        good, c = attempt(float(np.exp(mid)))
+        if good:
+            coef, best_lam, lo = c, float(np.exp(mid)), mid
+        else:
+            hi = mid
+        if hi - lo < 4 * _LOG_LAM_RESOLUTION:
+            break
+    if floors:
+        coef = _raise_to_floors(coef, ax[0], ay[0], floors, hf)
+    spline = TensorSpline(ax[0], ay[0], coef, ax[1], ay[1])
+    surf = SmoothSurface(spline, z_lo, float(z_hi), tuple(floors), best_lam)
+    return surf, surf.grid(hf.x, hf.y) - z
+
+
 def smooth_heightfield(hf: Heightfield, tolerance: float, z_hi: float,
                        floors: tuple = (), max_departure: float | None = None,
-                       max_slope_deg: float | None = None) -> SmoothingResult:
+                       max_slope_deg: float | None = None,
+                       min_radius: float | None = None) -> SmoothingResult:
     """Fit the smoothest P-spline whose node departures meet both bounds.
 
     Parameters
@@ -353,10 +451,27 @@ def smooth_heightfield(hf: Heightfield, tolerance: float, z_hi: float,
         over the departure bounds: where they allow only a steeper fit, the
         penalty grows until the slope is met, and the departures (then beyond
         their bounds) are reported as they are, with ``limited_by``.
+    min_radius : float or None, mm
+        With `max_slope_deg`: an input already within both limits (the
+        optimiser's surfaces) is not smoothed but fitted through its nodes
+        (`_censored_fit`), since smoothing it could only move it off its
+        optimum.
     """
     z = np.asarray(hf.z, np.float64)
     max_departure = float(tolerance if max_departure is None else max_departure)
     z_lo = float(z.min())
+    clipped = {"ceiling": float(np.mean(z >= z_hi - 1e-9)), "floor": float(np.mean(z <= z_lo + 1e-9))}
+    if is_buildable(hf, z_hi, max_slope_deg, min_radius):
+        exact = _censored_fit(hf, z, z_lo, z_hi, floors)
+        if exact is not None:
+            surf, res = exact
+            dep = np.abs(res)
+            j, i = np.unravel_index(int(np.argmax(dep)), dep.shape)
+            return SmoothingResult(
+                surf, float(dep.max()), float(np.sqrt(np.mean(res**2))), float(tolerance), max_departure,
+                float(np.mean(dep > tolerance)),
+                (float(hf.x[i]), float(hf.y[j]), float(z[j, i]), float(z[j, i] + res[j, i])), clipped,
+                "already buildable: fitted through the nodes", max_slope_deg, exact=True)
     ax = _axis_smoother(np.asarray(hf.x, np.float64))
     ay = _axis_smoother(np.asarray(hf.y, np.float64))
 
@@ -411,7 +526,6 @@ def smooth_heightfield(hf: Heightfield, tolerance: float, z_hi: float,
         best, best_res = make(best.smoothing_factor, raise_floors=True)
     dep = np.abs(best_res)
     j, i = np.unravel_index(int(np.argmax(dep)), dep.shape)
-    clipped = {"ceiling": float(np.mean(z >= z_hi - 1e-9)), "floor": float(np.mean(z <= z_lo + 1e-9))}
     return SmoothingResult(
         best, float(dep.max()), float(np.sqrt(np.mean(best_res**2))), float(tolerance), max_departure,
         float(np.mean(dep > tolerance)),

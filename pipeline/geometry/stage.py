@@ -173,7 +173,7 @@ def build_part(design, hf: Heightfield, source: str = "<surface>") -> Part:
     timings = {}
     t0 = time.perf_counter()
     sm = smooth_heightfield(hf, g.smoothing_tolerance, H, sensor_floors(design, hf), g.smoothing_max,
-                            g.max_slope)
+                            g.max_slope, g.min_radius)
     face = mesh_face(sm.surface, hf, g.mesh_tolerance, g.max_refine, design.path)
     timings["smoothing_s"] = time.perf_counter() - t0
 

@@ -31,8 +31,6 @@ class ReportSettings:
         ``ga.photons``, what one GA evaluation sees), seeds seed, seed+1, ...
     reflections_photons : photons of the reflection-count histogram.
     paths : photon paths drawn.
-    initial_photons : photons per individual when the initial best is
-        reconstructed (None: ``ga.photons``).
     seed : first seed of every trace the report makes.
     """
 
@@ -40,7 +38,6 @@ class ReportSettings:
     repeat_photons: int | None = None
     reflections_photons: int = 100_000
     paths: int = 12
-    initial_photons: int | None = None
     seed: int = 1000
 
 
@@ -59,28 +56,6 @@ def sensor_corners(design) -> np.ndarray:
              "x1": lambda u, v: (W, u, v), "y0": lambda u, v: (u, 0.0, v),
              "y1": lambda u, v: (u, D, v)}[face]
     return np.array([place(u, v) for u, v in uv])
-
-
-def initial_best(design, photons: int):
-    """The initial population's best, reconstructed from the design.
-
-    The GA's generation 0 is deterministic (spherical sections, see
-    docs/optimizer.md); each is traced on the photons of generation 1's seed
-    and the one with most detections is returned, with its efficiency.
-    (The GA ranks by the sign test; the mean's winner may differ from the
-    sign test's in a near tie.)
-    """
-    from pipeline.ga.run import Problem, photon_seed
-    from pipeline.surface_io import Heightfield
-    from pipeline.trace.kernel import trace_population
-    from pipeline.trace.scene import Scene
-
-    problem = Problem.from_design(design)
-    zs = problem.heights(problem.initial_genes(design.ga.population))
-    res = trace_population(Scene.from_design(design), problem.x, problem.y, zs, photons,
-                           photon_seed(design.ga.seed, 1))
-    k = int(np.argmax(res.detected))
-    return Heightfield(problem.x, problem.y, zs[k]), float(res.efficiency[k])
 
 
 def _fmt(v, digits: int = 4) -> str:
@@ -132,13 +107,15 @@ def build_report(design, run_dir, settings: ReportSettings | None = None) -> Pat
         figures.surface_3d(hf, folder / "surface-3d.png", design.box.height)
         made["surface-map"], made["surface-3d"] = "surface-map.png", "surface-3d.png"
 
-        initial, initial_note = run.initial, "saved by the run"
+        initial = run.initial
+        first = (run.surface_json or {}).get("initial") or {}
+        initial_note = "initial.npz, saved by the run"
+        if isinstance(first.get("efficiency"), (int, float)):
+            initial_note += (f": {first['efficiency']:.4f} +- {first.get('stderr', 0):.4f} on the "
+                             "re-trace's fresh photons")
         if initial is None:
-            n0 = s.initial_photons or design.ga.photons
-            initial, eff0 = initial_best(design, n0)
-            initial_note = (f"reconstructed: best of the {design.ga.population} initial spheres "
-                            f"by mean efficiency on {n0} photons ({eff0:.4f})")
-        if initial.z.shape == hf.z.shape:
+            notes.append("initial.npz missing: no before/after figure")
+        elif initial.z.shape == hf.z.shape:
             figures.before_after(initial, hf, folder / "before-after.png")
             made["before-after"] = "before-after.png"
             stats["initial"] = initial_note

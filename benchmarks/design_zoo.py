@@ -1,0 +1,422 @@
+"""The optimiser on designs it has never seen: a generated zoo against the baselines a user has.
+
+    python benchmarks/design_zoo.py --seed 2                  # 24 designs, every method
+    python benchmarks/design_zoo.py --seed 2 --methods ours   # only the default optimiser
+    python benchmarks/design_zoo.py --seed 2 --shape          # + pipeline shape / verify of ours
+
+From one seed it draws designs in six families (`FAMILIES`: parallel beam
+with a window sensor where a paraboloid fits -- the antenna-like boxes --,
+parallel with a wall sensor, isotropic and Lambertian with either), boxes
+from cube-like to 6:1 flat, sensors of 3-12 mm on every face at varied
+positions, reflectivities 0.9-1.0.  Each design holds only the contract
+sections ([box], [sensor], [source], [optics]): every method runs with its
+defaults at the same budget of fitness evaluations (5,000), and every
+result is then traced on the same fresh photons (`FINAL_PHOTONS`, one seed
+for all), so the comparison is paired.
+
+Methods (`METHODS`):
+- ours: `pipeline optimize` defaults (the portfolio);
+- paper_ga: `--optimizer ga` with its defaults (the paper's operators, FFT chromosome);
+- sphere: the best of the paper's centred spherical sections;
+- plane: the best flat plane (and the planes with the sensor skirts);
+- random: random search on a generic chromosome;
+- cma: pycma's CMA-ES on a generic chromosome;
+- ngopt, pso: nevergrad's NGOpt and PSO on a generic chromosome.
+The generic chromosome is what a user would reach for: Legendre polynomials
+of degree < 4 per axis (16 genes), each decoded surface put through the same
+fabrication limits as ours (`FabricationLimits.project`), fitness the
+efficiency on `photons` photons (common within a generation, fresh each).
+
+Results go to exports/zoo/SEED/NAME.json (a finished design is not re-run
+unless --force), the table to exports/zoo/SEED/summary.md.  Needs nevergrad
+for ngopt / pso (`pip install -e '.[zoo]'`).
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import math
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from pipeline.design import design_from_dict  # noqa: E402
+
+FAMILIES = ("parallel-window", "parallel-wall", "isotropic-window", "isotropic-wall",
+            "lambertian-window", "lambertian-wall")
+METHODS = ("ours", "paper_ga", "sphere", "plane", "random", "cma", "ngopt", "pso")
+BUDGET = 5000
+PHOTONS = 2000
+FINAL_PHOTONS = 100_000
+FINAL_SEED = 90210
+GENERIC_MODES = 4
+
+
+# ---- the zoo ------------------------------------------------------------------------
+
+def draw_design(family: str, k: int, rng: np.random.Generator, perfect: bool = False) -> dict:
+    """One design table (TOML-shaped dict) of `family` (`perfect`: every reflectivity 1, the paper's)."""
+    source, where = family.split("-")
+    W = float(rng.uniform(40.0, 150.0))
+    D = float(W * rng.uniform(0.5, 1.0))
+    s = float(rng.uniform(3.0, 12.0))
+    if where == "window":
+        cx = float(rng.uniform(s, W - s))
+        cy = float(rng.uniform(s, D - s))
+        reach = max(math.hypot(cx - a, cy - b) for a in (0, W) for b in (0, D))
+        if source == "parallel":
+            # antenna-like: tall enough for a focusing paraboloid (f between reach/2 and H)
+            H = float(reach * rng.uniform(0.6, 1.0))
+        else:
+            H = float(max(W, D) / rng.uniform(1.0, 6.0))
+        sensor = {"face": "window", "center": [cx, cy], "size": [s, s]}
+    else:
+        H = float(max(W, D) / rng.uniform(1.0, 6.0))
+        s = min(s, 0.6 * H)
+        face = str(rng.choice(["x0", "x1", "y0", "y1"]))
+        along = D if face in ("x0", "x1") else W
+        cu = float(rng.uniform(s / 2, along - s / 2))
+        cv = float(rng.uniform(s / 2, H - s / 2))
+        sensor = {"face": face, "center": [cu, cv], "size": [s, s]}
+    refl = {key: float(rng.uniform(0.9, 1.0)) for key in ("reflector", "walls", "window")}
+    if perfect:
+        refl = {key: 1.0 for key in refl}
+    return {"name": f"zoo-{family}-{k}", "box": {"width": W, "depth": D, "height": H},
+            "sensor": sensor, "source": {"kind": source},
+            "optics": {"max_reflections": 50, "reflectivity": refl}}
+
+
+def generate_zoo(seed: int, per_family: int = 4, perfect: bool = False) -> list[tuple[str, dict]]:
+    """(family, design table) for `per_family` designs of every family, from one seed.
+
+    `perfect` draws the same boxes and sensors with every reflectivity 1.
+    """
+    rng = np.random.default_rng(seed)
+    return [(fam, draw_design(fam, k, rng, perfect)) for fam in FAMILIES for k in range(per_family)]
+
+
+# ---- the problem every baseline sees -------------------------------------------------
+
+class Generic:
+    """A user's generic set-up: Legendre genes -> buildable heights -> efficiency."""
+
+    def __init__(self, design):
+        from pipeline.ga.chromosome import LegendreChromosome
+        from pipeline.ga.fabrication import FabricationLimits
+        from pipeline.trace.scene import Scene
+
+        s = design.surface
+        self.design = design
+        self.x = np.linspace(0, design.box.width, s.nx)
+        self.y = np.linspace(0, design.box.depth, s.ny)
+        self.chrom = LegendreChromosome(s.nx, s.ny, GENERIC_MODES)
+        self.limits = FabricationLimits.from_design(design, self.x, self.y)
+        self.scene = Scene.from_design(design)
+        self.H = design.box.height
+        self.evaluations = 0
+        self.calls = 0
+
+    def heights(self, genes) -> np.ndarray:
+        return self.limits.project(self.chrom.decode(np.atleast_2d(genes)))
+
+    def fitness_of_heights(self, zs) -> np.ndarray:
+        from pipeline.trace.kernel import trace_population
+
+        self.calls += 1
+        self.evaluations += len(zs)
+        return trace_population(self.scene, self.x, self.y, zs, PHOTONS, 1000 + self.calls).efficiency
+
+    def fitness(self, genes) -> np.ndarray:
+        return self.fitness_of_heights(self.heights(genes))
+
+    def start(self) -> np.ndarray:
+        x0 = np.zeros(self.chrom.size)
+        x0[0] = 0.5 * self.H
+        return x0
+
+
+# ---- methods: each returns (heights (ny, nx), evaluations) -----------------------------
+
+def run_ours(design, out: Path):
+    from pipeline.ga.run import optimize
+
+    res = optimize(design, out / "ours")
+    return res.surface.z, res.evaluations
+
+
+def run_paper_ga(design, out: Path):
+    from pipeline.ga.run import optimize
+
+    d = design.replace(ga=dataclasses.replace(design.ga, optimizer="ga"))
+    res = optimize(d, out / "paper_ga")
+    return res.surface.z, res.evaluations
+
+
+def run_sphere(design, out: Path):
+    from pipeline.ga.population import sphere_radii, sphere_sections
+
+    g = Generic(design)
+    radii = sphere_radii(design, 200)
+    zs = g.limits.project(sphere_sections(design, g.x, g.y, radii, g.limits.floor))
+    f = g.fitness_of_heights(zs)
+    return zs[int(np.argmax(f))], g.evaluations
+
+
+def run_plane(design, out: Path):
+    g = Generic(design)
+    H = g.H
+    flat = np.linspace(float(g.limits.lower.max()), H, 100)        # plain planes, sensor uncovered
+    low = np.linspace(g.limits.floor, H, 100)                       # planes with the skirts
+    zs = np.concatenate([np.broadcast_to(flat[:, None, None], (100, g.y.size, g.x.size)),
+                         g.limits.project(np.broadcast_to(low[:, None, None], (100, g.y.size, g.x.size)))])
+    f = g.fitness_of_heights(zs)
+    return zs[int(np.argmax(f))], g.evaluations
+
+
+def _random_genes(g: Generic, n: int, rng) -> np.ndarray:
+    genes = rng.uniform(-0.5, 0.5, (n, g.chrom.size)) * g.H
+    genes[:, 0] = rng.uniform(0.0, 1.0, n) * g.H
+    return genes
+
+
+def run_random(design, out: Path):
+    g = Generic(design)
+    rng = np.random.default_rng(7)
+    best, best_f = None, -1.0
+    while g.evaluations < BUDGET:
+        genes = _random_genes(g, 100, rng)
+        f = g.fitness(genes)
+        i = int(np.argmax(f))
+        if f[i] > best_f:
+            best, best_f = genes[i], f[i]
+    return g.heights(best)[0], g.evaluations
+
+
+def run_cma(design, out: Path):
+    import cma
+
+    g = Generic(design)
+    es = cma.CMAEvolutionStrategy(g.start(), 0.25 * g.H, {"seed": 7, "verbose": -9})
+    while g.evaluations < BUDGET and not es.stop():
+        X = np.array(es.ask())
+        es.tell(list(X), list(-g.fitness(X)))
+    return g.heights(es.result.xfavorite)[0], g.evaluations
+
+
+def _nevergrad(design, name: str):
+    import nevergrad as ng
+
+    g = Generic(design)
+    param = ng.p.Array(init=g.start(), lower=-g.H, upper=g.H)
+    param.random_state = np.random.RandomState(7)
+    workers = 20
+    opt = ng.optimizers.registry[name](parametrization=param, budget=BUDGET, num_workers=workers)
+    while g.evaluations < BUDGET:
+        cands = [opt.ask() for _ in range(min(workers, BUDGET - g.evaluations))]
+        f = g.fitness(np.array([c.value for c in cands]))
+        for c, v in zip(cands, f):
+            opt.tell(c, -float(v))
+    rec = opt.provide_recommendation()
+    return g.heights(rec.value)[0], g.evaluations
+
+
+def run_ngopt(design, out: Path):
+    return _nevergrad(design, "NGOpt")
+
+
+def run_pso(design, out: Path):
+    return _nevergrad(design, "PSO")
+
+
+RUNNERS = {"ours": run_ours, "paper_ga": run_paper_ga, "sphere": run_sphere, "plane": run_plane,
+           "random": run_random, "cma": run_cma, "ngopt": run_ngopt, "pso": run_pso}
+
+
+# ---- one design ------------------------------------------------------------------------
+
+def final_efficiencies(design, zs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Efficiency and binomial error of each heightfield on the same fresh photons."""
+    from pipeline.trace.kernel import trace_population
+    from pipeline.trace.scene import Scene
+
+    s = design.surface
+    x = np.linspace(0, design.box.width, s.nx)
+    y = np.linspace(0, design.box.depth, s.ny)
+    res = trace_population(Scene.from_design(design), x, y, zs, FINAL_PHOTONS, FINAL_SEED)
+    return res.efficiency, res.stderr
+
+
+def paraboloid_bound(design) -> float | None:
+    """Antenna-like designs: the best focused paraboloid on the final photons (what is reachable)."""
+    if design.sensor.face != "window" or design.source.kind != "parallel":
+        return None
+    from pipeline.ga.families import paraboloid_family
+    from pipeline.ga.fabrication import FabricationLimits
+
+    s = design.surface
+    x = np.linspace(0, design.box.width, s.nx)
+    y = np.linspace(0, design.box.depth, s.ny)
+    fam = paraboloid_family(design, x, y, n_vertex=1, n_focal=40)
+    focused = [k for k, n in enumerate(fam.names) if n.startswith("focused")]
+    if not focused:
+        return None
+    zs = FabricationLimits.from_design(design, x, y).project(fam.z[focused])
+    return float(final_efficiencies(design, zs)[0].max())
+
+
+def shape_and_verify(design, table: dict, out: Path) -> dict:
+    """`pipeline shape` and `pipeline verify` of ours, as a user runs them."""
+    import subprocess
+    import tomllib  # noqa: F401
+
+    toml = out / "design.toml"
+    toml.write_text(_toml(table), encoding="utf-8")
+    env = {"PYTHONPATH": str(ROOT), "PATH": "/usr/bin:/bin:/usr/local/bin"}
+    import os
+    env = os.environ | env
+    t0 = time.perf_counter()
+    shape = subprocess.run([sys.executable, "-m", "pipeline", "shape", str(toml), "--surface",
+                            str(out / "ours" / "surface.npz"), "--out", str(out / "ours")],
+                           capture_output=True, text=True, env=env)
+    t1 = time.perf_counter()
+    verify = subprocess.run([sys.executable, "-m", "pipeline", "verify", str(toml), "--mesh",
+                             str(out / "ours" / "reflector.stl"), "--photons", "200000", "--json"],
+                            capture_output=True, text=True, env=env)
+    t2 = time.perf_counter()
+    info = {"shape_exit": shape.returncode, "verify_exit": verify.returncode,
+            "shape_s": t1 - t0, "verify_s": t2 - t1}
+    if shape.returncode:
+        info["shape_error"] = (shape.stderr or shape.stdout).strip().splitlines()[-1:]
+    geo = out / "ours" / "geometry.json"
+    if geo.is_file():
+        g = json.loads(geo.read_text())
+        info["smoothing_departure_max_mm"] = g["smoothing"]["departure_max_mm"]
+        info["smoothing_exact"] = g["smoothing"].get("exact")
+        eff = g.get("efficiency", {})
+        if "smoothed" in eff:
+            info["smoothed_efficiency"] = eff["smoothed"]["efficiency"]
+            info["optimised_efficiency"] = eff["optimised"]["efficiency"]
+    if verify.stdout.strip().startswith("{"):
+        v = json.loads(verify.stdout)
+        info["part_efficiency"] = v.get("efficiency")
+        info["verify_failures"] = v.get("failures")
+    return info
+
+
+def _toml(table: dict) -> str:
+    def val(v):
+        if isinstance(v, str):
+            return json.dumps(v)
+        if isinstance(v, list):
+            return "[" + ", ".join(val(a) for a in v) + "]"
+        if isinstance(v, dict):
+            return "{ " + ", ".join(f"{k} = {val(a)}" for k, a in v.items()) + " }"
+        return repr(v)
+    lines = [f'name = {val(table["name"])}']
+    for section in ("box", "sensor", "source", "optics"):
+        lines.append(f"[{section}]")
+        lines += [f"{k} = {val(v)}" for k, v in table[section].items()]
+    return "\n".join(lines) + "\n"
+
+
+def run_design(family: str, table: dict, methods, root: Path, force: bool, shape: bool) -> dict:
+    out = root / table["name"]
+    path = root / f"{table['name']}.json"
+    done = json.loads(path.read_text()) if path.is_file() and not force else {}
+    if done.get("table") != table:
+        done = {}
+    design = design_from_dict(table, table["name"])
+    out.mkdir(parents=True, exist_ok=True)
+    results = done.get("methods", {})
+    for m in methods:
+        if m in results:
+            continue
+        t0 = time.perf_counter()
+        z, evaluations = RUNNERS[m](design, out)
+        seconds = time.perf_counter() - t0
+        np.save(out / f"{m}.npy", z)
+        results[m] = {"evaluations": int(evaluations), "seconds": seconds}
+        print(f"  {table['name']} {m}: {seconds:.1f} s", file=sys.stderr, flush=True)
+    names = sorted(results)
+    zs = np.stack([np.load(out / f"{m}.npy") for m in names])
+    eff, err = final_efficiencies(design, zs)
+    for m, e, s in zip(names, eff, err):
+        results[m] |= {"efficiency": float(e), "stderr": float(s)}
+    doc = {"family": family, "table": table, "methods": results,
+           "paraboloid_bound": done.get("paraboloid_bound", paraboloid_bound(design))}
+    if shape and "ours" in results:
+        doc["part"] = done.get("part") or shape_and_verify(design, table, out)
+    elif done.get("part"):
+        doc["part"] = done["part"]
+    path.write_text(json.dumps(doc, indent=1))
+    return doc
+
+
+def summarize(docs: list[dict]) -> str:
+    """Markdown: every design, then per family the median and worst ratio of ours to the best baseline."""
+    methods = [m for m in METHODS if any(m in d["methods"] for d in docs)]
+    lines = ["| design | " + " | ".join(methods) + " | ours / best baseline | ours s |",
+             "|---|" + "---|" * (len(methods) + 2)]
+    ratios: dict[str, list[float]] = {}
+    for d in docs:
+        r = d["methods"]
+        row = [f"{r[m]['efficiency']:.4f}" if m in r else "-" for m in methods]
+        base = [r[m]["efficiency"] for m in methods if m != "ours" and m in r]
+        ratio = r["ours"]["efficiency"] / max(base) if base and "ours" in r and max(base) > 0 else float("nan")
+        ratios.setdefault(d["family"], []).append(ratio)
+        secs = f"{r['ours']['seconds']:.0f}" if "ours" in r else "-"
+        lines.append(f"| {d['table']['name']} | " + " | ".join(row) + f" | {ratio:.3f} | {secs} |")
+    lines += ["", "| family | designs | median ours / best baseline | worst |", "|---|---|---|---|"]
+    for fam in FAMILIES:
+        v = np.array(ratios.get(fam, []))
+        if v.size:
+            lines.append(f"| {fam} | {v.size} | {np.nanmedian(v):.3f} | {np.nanmin(v):.3f} |")
+    return "\n".join(lines) + "\n"
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--seed", type=int, default=2, help="the zoo's seed")
+    ap.add_argument("--per-family", type=int, default=4)
+    ap.add_argument("--methods", default=",".join(METHODS), help="comma-separated, of " + ", ".join(METHODS))
+    ap.add_argument("--families", default=",".join(FAMILIES))
+    ap.add_argument("--designs", default="", help="comma-separated indices into the zoo (default all)")
+    ap.add_argument("--out", default=str(ROOT / "exports" / "zoo"))
+    ap.add_argument("--force", action="store_true", help="re-run methods already done")
+    ap.add_argument("--shape", action="store_true", help="shape and verify ours (pipeline shape / verify)")
+    ap.add_argument("--perfect", action="store_true",
+                    help="the same zoo with every reflectivity 1 (the paper's mirrors)")
+    args = ap.parse_args(argv)
+    methods = [m for m in args.methods.split(",") if m]
+    bad = [m for m in methods if m not in RUNNERS]
+    if bad:
+        ap.error(f"unknown method(s) {bad}")
+    families = set(args.families.split(","))
+    root = Path(args.out) / (f"{args.seed}-perfect" if args.perfect else str(args.seed))
+    root.mkdir(parents=True, exist_ok=True)
+    zoo = generate_zoo(args.seed, args.per_family, args.perfect)
+    pick = [int(i) for i in args.designs.split(",") if i] or range(len(zoo))
+    docs = []
+    for i in pick:
+        family, table = zoo[i]
+        if family not in families:
+            continue
+        docs.append(run_design(family, table, methods, root, args.force, args.shape))
+        ours = docs[-1]["methods"].get("ours", {})
+        print(f"{table['name']}: " + ", ".join(f"{m} {r['efficiency']:.4f}" for m, r in docs[-1]["methods"].items())
+              + (f"  (ours {ours.get('seconds', 0):.0f} s)" if ours else ""), flush=True)
+    text = summarize(docs)
+    (root / "summary.md").write_text(text)
+    print(text)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

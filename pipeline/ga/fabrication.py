@@ -1,0 +1,157 @@
+"""Fabrication limits as part of the search space: what the geometry stage can build.
+
+The optimiser should only propose reflectors that `pipeline shape` turns
+into a part without changing them, so the geometry stage's limits are
+limits of the search (`[geometry]` settings, shared with the geometry stage):
+
+- **Height range.** Every node lies in ``[floor, height]``: the floor is
+  ``surface.floor * height`` above the window (the part never touches it),
+  the box top the wall height.  Both are planes the geometry stage cuts
+  exactly (booleans with ``z = min z`` and ``z = H``), so a surface clipped
+  there is built as it is.
+- **Sensor clearance.**  A reflector hanging in front of a wall sensor
+  covers it.  Over the sensor's span along its wall, widened by
+  ``geometry.sensor_clearance`` on each side, and that deep into the box,
+  the surface stays above the sensor's top edge; away from that zone the
+  bound falls at the steepest printable slope (``geometry.max_slope``): a
+  skirt.  The surface is the smooth maximum of the candidate and the skirt
+  (blend width `BLEND_MM`), not a crease: a crease is what the geometry
+  stage's smoothing rounds off, and a resonant design can lose most of its
+  light to a rounded crease (measured: a 0.4 mm step of the old, node-wise
+  sensor bound rounded by 0.35 mm cost a 0.995 design 15 %).
+- **Steepest slope** (``geometry.max_slope``, degrees from horizontal) and
+  **tightest curve** (``geometry.min_radius``, mm), measured on the grid
+  (`pipeline.geometry.limits`).  A candidate that breaks them is not changed
+  behind the optimiser's back but scored: it ranks below every buildable
+  one, by how far it breaks them (`violation`), and is not traced.
+
+All lengths in mm, box frame (DESIGN.md).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from pipeline.ga.sensors import design_sensors
+from pipeline.geometry.limits import max_curvature, max_slope
+
+#: Width (mm) of the smooth maximum between a candidate and a sensor skirt, and of
+#: the rounding of the skirt's own edges: a radius of curvature of a few mm, which
+#: the geometry stage's spline (a knot per grid node) follows.
+BLEND_MM = 3.0
+#: Slope allowance over the limit, so a surface lying on a skirt (built at the
+#: limit) is buildable.
+SLOPE_ALLOWANCE = 1.05
+
+
+def soft_max(a: np.ndarray, b: np.ndarray, width: float) -> np.ndarray:
+    """A smooth maximum of `a` and `b`: >= both, equal to the larger far from a tie."""
+    return 0.5 * (a + b + np.sqrt((a - b) ** 2 + width**2)) - 0.5 * width * np.exp(-np.abs(a - b) / width)
+
+
+def soft_plus(t: np.ndarray, width: float) -> np.ndarray:
+    """A smooth max(t, 0) (``width * log(1 + exp(t / width))``)."""
+    return width * np.logaddexp(0.0, np.asarray(t) / width)
+
+
+@dataclass(frozen=True)
+class FabricationLimits:
+    """The buildable heightfields on one grid.
+
+    Attributes
+    ----------
+    x, y : (nx,), (ny,) float, mm
+        Grid nodes.
+    floor : float, mm
+        Lowest height anywhere.
+    skirts : (k, ny, nx) float, mm
+        The lower bound in front of each wall sensor (k may be 0).
+    height : float, mm
+        Highest height: the box top.
+    max_slope : float
+        tan of the steepest allowed slope.
+    min_radius : float, mm
+        Smallest allowed radius of curvature (0: unlimited).
+    """
+
+    x: np.ndarray
+    y: np.ndarray
+    floor: float
+    skirts: np.ndarray
+    height: float
+    max_slope: float
+    min_radius: float
+
+    @classmethod
+    def from_design(cls, design, x: np.ndarray, y: np.ndarray) -> "FabricationLimits":
+        x = np.asarray(x, dtype=np.float64)
+        y = np.asarray(y, dtype=np.float64)
+        g = design.geometry
+        slope = float(np.tan(np.radians(g.max_slope)))
+        skirts = sensor_skirts(design, x, y, g.sensor_clearance, slope)
+        return cls(x, y, float(design.surface.floor * design.box.height), skirts,
+                   float(design.box.height), slope, float(g.min_radius))
+
+    @property
+    def lower(self) -> np.ndarray:
+        """Lowest height each node can take, ``(ny, nx)`` mm (floor and skirts)."""
+        low = np.full((self.y.size, self.x.size), self.floor)
+        for skirt in self.skirts:
+            low = np.maximum(low, skirt)
+        return np.minimum(low, self.height)
+
+    def project(self, z: np.ndarray) -> np.ndarray:
+        """Heights ``(..., ny, nx)``: the smooth maximum with each skirt, clipped to [floor, height]."""
+        z = np.asarray(z, dtype=np.float64)
+        for skirt in self.skirts:
+            z = soft_max(z, skirt, BLEND_MM)
+        return np.clip(z, self.floor, self.height)
+
+    def violation(self, z: np.ndarray) -> np.ndarray:
+        """How far each projected grid ``(P, ny, nx)`` breaks the slope and curvature limits, ``(P,)``.
+
+        0 for a buildable surface; else the excess slope (tan) plus the excess
+        curvature (1/mm) times the box height, so both weigh alike.
+        """
+        z = np.asarray(z, dtype=np.float64)
+        if z.ndim == 2:
+            z = z[None]
+        excess = np.maximum(max_slope(z, self.x, self.y) - SLOPE_ALLOWANCE * self.max_slope, 0.0)
+        if self.min_radius > 0:
+            k = max_curvature(z, self.x, self.y, self.floor, self.height)
+            excess = excess + self.height * np.maximum(k - 1.0 / self.min_radius, 0.0)
+        return excess
+
+
+def sensor_skirts(design, x: np.ndarray, y: np.ndarray, clearance: float, slope: float) -> np.ndarray:
+    """The lower bound in front of each wall sensor, ``(k, ny, nx)`` mm.
+
+    The sensor's top edge over the zone `clearance` wide around the sensor
+    along its wall and `clearance` deep into the box, falling away from the
+    zone at the slope limit `slope` (tan), its edges rounded over `BLEND_MM`.
+    """
+    box = design.box
+    X, Y = np.meshgrid(np.asarray(x, np.float64), np.asarray(y, np.float64))
+    skirts = []
+    for sensor in design_sensors(design):
+        if sensor.face == "window":
+            continue
+        (cu, cv), (su, sv) = sensor.center, sensor.size
+        top = min(cv + sv / 2.0, box.height)
+        if sensor.face in ("x0", "x1"):
+            depth_in = X if sensor.face == "x0" else box.width - X
+            along = Y
+        else:
+            depth_in = Y if sensor.face == "y0" else box.depth - Y
+            along = X
+        zone_along = np.abs(along - cu) - (su / 2.0 + clearance)
+        zone_wall = depth_in - clearance
+        dist = np.hypot(soft_plus(zone_along, BLEND_MM), soft_plus(zone_wall, BLEND_MM))
+        skirt = top - slope * soft_plus(dist - 2.0 * BLEND_MM, BLEND_MM)
+        # lift it so that it clears the top edge everywhere in the zone (soft_plus is never 0)
+        zone = (zone_along <= 0) & (zone_wall <= 0)
+        lift = float(np.max(top - skirt[zone])) if zone.any() else 0.0
+        skirts.append(skirt + max(lift, 0.0))
+    return np.array(skirts, dtype=np.float64).reshape(-1, *X.shape)

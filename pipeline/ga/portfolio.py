@@ -1,0 +1,480 @@
+"""The default optimiser: screen physical families, search coarse, refine fine, race on fresh photons.
+
+No per-design setting: every number below is a default for all designs,
+measured on the generated zoo (benchmarks/design_zoo.py, docs/results.md).
+
+1. **Screen.**  Every member of the physical families (`families.py`:
+   planes at every height, paraboloids over each sensor, wedges towards
+   each wall sensor) and a Latin hypercube of random quadratics, traced on
+   cheap photons (`photons / 4`) on common random numbers.
+2. **Search.**  CMA-ES (`cma_search.py`) in the coarse chromosome, Legendre
+   degree <= 2 per axis (9 genes: every plane, wedge, paraboloid and saddle),
+   restarted from the best distinct screened surfaces in turn (every third
+   run from the best so far with a wider step and twice the population,
+   IPOP style), each run with its own photon count that doubles, up to
+   `photons`, whenever the population's spread falls to the binomial noise.
+   A run ends when its step is below 0.2 % of the box height or it stalls.
+3. **Race.**  The mean of every finished run and its best individual race
+   on fresh photons (`race.py`); the winner is refined.
+4. **Refine.**  CMA-ES in the fine chromosome (degree < `surface.modes` per
+   axis), from the winner embedded exactly, with a small step, the higher
+   orders smaller still.
+5. **Final race.**  The refined mean and best, the first race's winner and
+   the best screened plane race on fresh photons; the winner is the result,
+   and its race estimate (photons that did not choose it) is the selection
+   fitness reported.
+
+Every candidate goes through the fabrication limits (`fabrication.py`): heights
+clipped into the buildable range, slope and curvature scored, so what is
+returned can be shaped without changing it.
+
+The loop is ask/tell: `ask()` gives a `Request` (heightfields, photons, seed),
+`tell(samples)` takes the fitness on M paired batches.  `state()` /
+`restore()` hold everything as arrays and JSON, so a resumed run is
+bit-identical to an uninterrupted one.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+
+import numpy as np
+
+from pipeline.ga.algorithm import GenerationRecord
+from pipeline.ga.chromosome import LegendreChromosome
+from pipeline.ga.cma_search import CMASearch
+from pipeline.ga.fabrication import FabricationLimits
+from pipeline.ga.families import random_quadratics, starting_surfaces
+from pipeline.ga.race import Race
+
+#: Legendre terms per axis of the coarse chromosome: degree <= 2 (planes, wedges, quadrics).
+COARSE_MODES = 3
+#: Surfaces screened: the families, topped up with random quadratics to this many.
+SCREEN_SIZE = 200
+#: Fractions of the evaluation budget: search (coarse), refine (fine).  The races and the
+#: screen take the rest (about 5 % and 200 evaluations).
+SEARCH_SHARE = 0.62
+REFINE_SHARE = 0.30
+#: Start step of a search run from a screened surface, and of the wide (IPOP) runs:
+#: the RMS height change of one step over the window, as fractions of the box height.
+#: (A gene step means little by itself: 9 genes moved by 1 mm move the surface by
+#: about 1.2 mm RMS, 36 genes by more; `surface_rms` converts.)
+START_STEP = 0.003
+WIDE_STEP = 0.15
+#: The search's first run tunes the best screened plane's height alone: its step
+#: (fraction of the height) and population.
+PLANE_STEP = 0.05
+PLANE_POPULATION = 8
+#: Every this-many-th run is a wide run from the best so far with twice the population.
+WIDE_EVERY = 3
+#: A run stops when its step (RMS height change) is below this fraction of the height ...
+END_STEP = 0.0005
+#: ... or when its best has not improved for this many generations.
+STALL_GENERATIONS = 12
+#: Refinement: start step (RMS height change, fraction of the height), the extra
+#: shrink of the higher orders (per Legendre level beyond the coarse chromosome), and
+#: the most refine runs (each from the last one's mean, with half the step).
+REFINE_STEP = 0.002
+REFINE_ORDER_SHRINK = 0.5
+REFINE_RUNS = 3
+#: Distinct starts: two screened surfaces closer than this (RMS, fraction of the height)
+#: are one start.
+DISTINCT_RMS = 0.05
+#: The best distinct screened surfaces that race beside the search results.
+SCREENED_IN_RACE = 3
+#: Race photons in the first round, as a multiple of `photons`; rounds double it.
+RACE_PHOTONS = 2
+RACE_ROUNDS = 4
+
+
+@dataclass(frozen=True)
+class Request:
+    """What the driver traces next: heightfields ``(P, ny, nx)`` on `photons` photons of `seed`."""
+
+    heights: np.ndarray
+    photons: int
+    seed: int
+
+
+def _seed(seed: int, *key: int) -> int:
+    return int(np.random.SeedSequence(seed, spawn_key=key).generate_state(1, np.uint32)[0])
+
+
+def surface_rms(chromosome, scales=None) -> float:
+    """RMS height change (mm) over the grid of one unit step of every gene (times `scales`)."""
+    s = np.ones(chromosome.size) if scales is None else np.asarray(scales, dtype=np.float64)
+    per_gene = np.mean(chromosome.basis.reshape(chromosome.size, -1) ** 2, axis=1)
+    return float(np.sqrt(np.sum(s**2 * per_gene)))
+
+
+def _photons(n: float, batches: int) -> int:
+    """`n` rounded up to a whole number of photons per batch (at least one each)."""
+    return int(max(1, np.ceil(n / batches)) * batches)
+
+
+class Portfolio:
+    """The portfolio optimiser behind ``ask / tell / stop / result / state / restore``.
+
+    Parameters
+    ----------
+    design : Design
+    x, y : (nx,), (ny,) float, mm
+        The optimiser's grid.
+    rng : numpy.random.Generator
+        Every operator's randomness (the run's one Generator).
+    """
+
+    kind = "portfolio"
+
+    def __init__(self, design, x, y, rng: np.random.Generator):
+        self.design = design
+        ga, surface = design.ga, design.surface
+        self.limits = FabricationLimits.from_design(design, x, y)
+        self.height = float(design.box.height)
+        self.coarse = LegendreChromosome(len(x), len(y), COARSE_MODES)
+        self._coarse_rms = surface_rms(self.coarse)
+        fine_modes = max(surface.resolved("portfolio")[1], COARSE_MODES)
+        self.fine = LegendreChromosome(len(x), len(y), fine_modes)
+        self.rng = rng
+        self.budget = int(ga.evaluations)
+        self.batches = int(ga.batches)
+        self.max_photons = int(ga.photons)
+        self.min_photons = _photons(ga.photons / 4, self.batches)
+        self.seed = int(ga.seed)
+        # loop state: everything `state()` saves is in ARRAYS and META
+        G, g = self.fine.size, self.coarse.size
+        self.generation = -1
+        self.evaluations = 0
+        self.phase = "screen"
+        self.best_genes, self.best_fitness = np.zeros(G), float("nan")
+        self.initial_genes, self.initial_fitness = np.zeros(G), float("nan")
+        self.screen_genes, self.screen_fitness = np.zeros((0, g)), np.zeros(0)
+        self.screen_names: list[str] = []
+        self.starts: list[int] = []          # screened indices not yet used as starts
+        self.screened_best: list[int] = []   # the best distinct screened, raced
+        self.plane_genes = np.zeros(G)       # the best screened plane
+        self.runs = 0
+        self.refine_runs = 0
+        self.run_meta: dict = {}
+        self.cand_genes = np.zeros((0, G))   # race candidates, fine genes
+        self.cand_labels: list[str] = []
+        self.race_photons = 0
+        self.race_genes = np.zeros((0, G))   # the first race's field and its leader
+        self.race_labels: list[str] = []
+        self.race_leader = -1
+        self.refine_start = np.zeros(G)      # the next refine run's start and step
+        self.refine_step = REFINE_STEP
+        self.refine_first = 0                # first refine candidate in cand_genes
+        self.log: list[dict] = []            # one entry per finished run or race
+        self.es: CMASearch | None = None
+        self.race: Race | None = None
+        self._pending: dict = {}
+
+    ARRAYS = ("best_genes", "initial_genes", "screen_genes", "screen_fitness", "plane_genes",
+              "cand_genes", "race_genes", "refine_start")
+    META = ("generation", "evaluations", "phase", "best_fitness", "initial_fitness", "screen_names",
+            "starts", "screened_best", "runs", "refine_runs", "run_meta", "cand_labels", "race_photons",
+            "race_labels", "race_leader", "refine_step", "refine_first", "log")
+
+    # ---- genes and heights ------------------------------------------------------
+
+    def _to_fine(self, genes: np.ndarray) -> np.ndarray:
+        return self.fine.embed(genes, self.coarse)
+
+    def heights(self, genes: np.ndarray, fine: bool = True) -> np.ndarray:
+        """Buildable heights of genes ``(P, G)`` of the fine (or coarse) chromosome."""
+        chrom = self.fine if fine else self.coarse
+        return self.limits.project(chrom.decode(np.atleast_2d(genes)))
+
+    def _request(self, genes: np.ndarray, fine: bool, photons: int, seed: int) -> Request | None:
+        """Trace the buildable ones among `genes`; the others are scored by their violation."""
+        z = self.heights(genes, fine)
+        viol = self.limits.violation(z)
+        ok = viol == 0
+        self._pending = {"genes": np.array(genes), "ok": ok, "violation": viol, "fine": fine,
+                         "photons": photons}
+        return Request(z[ok], photons, seed)
+
+    # ---- ask / tell -------------------------------------------------------------
+
+    def stop(self) -> bool:
+        return self.phase == "done"
+
+    def ask(self) -> Request:
+        step = self.generation + 1
+        fresh = _seed(self.seed, 5, step)
+        common = _seed(self.seed, 1, step)
+        if self.phase == "screen":
+            genes = self._screen_genes()
+            return self._request(genes, False, self.min_photons, common)
+        if self.phase in ("search", "refine"):
+            if self.es is None:
+                self._start_run()
+            es_genes = self.es.ask(self.rng)
+            req = self._request(self._lift(es_genes), self.phase == "refine", self.run_meta["photons"], common)
+            self._pending["es_genes"] = es_genes
+            return req
+        if self.phase in ("race", "final"):
+            genes = self.cand_genes[self.race.alive]
+            self._pending = {"genes": genes, "ok": np.ones(len(genes), bool),
+                             "violation": np.zeros(len(genes)), "fine": True,
+                             "photons": self.race_photons}
+            return Request(self.heights(genes), self.race_photons, fresh)
+        raise RuntimeError("the optimiser has finished: nothing to ask")
+
+    def tell(self, samples: np.ndarray, reevaluate=None) -> GenerationRecord:
+        """Take the fitness of the last request's traced surfaces, ``(n_traced, M)``."""
+        pend = self._pending
+        samples = np.asarray(samples, dtype=np.float64)
+        n_ok = int(pend["ok"].sum())
+        if samples.shape[:1] != (n_ok,) or samples.ndim != 2:
+            raise ValueError(f"expected samples of shape ({n_ok}, M), got {samples.shape}")
+        fitness = np.where(pend["ok"], 0.0, -pend["violation"])
+        fitness[pend["ok"]] = samples.mean(axis=1)
+        self.generation += 1
+        self.evaluations += len(fitness)
+        getattr(self, f"_tell_{self.phase}")(pend["genes"], fitness, samples)
+        traced = fitness[pend["ok"]] if n_ok else fitness
+        return GenerationRecord(self.generation, float(self.best_fitness), float(np.mean(traced)),
+                                float(np.std(traced)), self.evaluations)
+
+    # ---- phases ---------------------------------------------------------------------
+
+    def _screen_genes(self) -> np.ndarray:
+        fam = starting_surfaces(self.design, self.limits.x, self.limits.y, float(self.limits.lower.min()))
+        genes = self.coarse.encode(fam.z)
+        self.screen_names = list(fam.names)
+        extra = SCREEN_SIZE - len(genes)
+        if extra > 0:
+            genes = np.concatenate([genes, random_quadratics(self.coarse, self.height, extra, self.rng)])
+        return genes
+
+    def _tell_screen(self, genes, fitness, samples) -> None:
+        self.screen_genes, self.screen_fitness = genes, fitness
+        order = np.argsort(-fitness, kind="stable")
+        self.initial_genes = self._to_fine(genes[order[0]])
+        self.initial_fitness = float(fitness[order[0]])
+        self._set_best(self.initial_genes, self.initial_fitness)
+        # the best screened plane (mean height only) races at the end
+        planes = np.flatnonzero(np.all(np.abs(genes[:, 1:]) < 1e-9, axis=1))
+        if planes.size:
+            self.plane_genes = self._to_fine(genes[planes[np.argmax(fitness[planes])]])
+        self.starts = self._distinct(order)
+        self.screened_best = self.starts[:SCREENED_IN_RACE]
+        self.phase = "search"
+
+    def _distinct(self, order: np.ndarray) -> list[int]:
+        """Screened indices, best first, skipping surfaces close to a better one."""
+        z = self.heights(self.screen_genes, fine=False)
+        chosen: list[int] = []
+        tol = DISTINCT_RMS * self.height
+        for i in order:
+            if self.screen_fitness[i] <= 0:
+                break
+            if all(np.sqrt(np.mean((z[i] - z[j]) ** 2)) > tol for j in chosen):
+                chosen.append(int(i))
+        return chosen
+
+    def _start_run(self) -> None:
+        """The next search or refine run: its CMA-ES and bookkeeping."""
+        H = self.height
+        kind = "full"
+        if self.phase == "refine":
+            start, step = self.refine_start, self.refine_step
+            levels = self.fine.levels
+            scales = REFINE_ORDER_SHRINK ** np.maximum(levels - (COARSE_MODES - 1), 0)
+            self.es = CMASearch(start, step * H / surface_rms(self.fine, scales), scales=scales)
+            self.refine_runs += 1
+            label = f"refine {self.refine_runs}"
+        elif self.runs == 0:
+            # first, the best plane's height alone: for isotropic light the best
+            # surfaces measured are planes, and the screen has only a dozen heights
+            h = float(self.plane_genes[0])
+            self.es = CMASearch([h], PLANE_STEP * H, popsize=PLANE_POPULATION)
+            label, kind = f"plane height from {h:.3g} mm", "plane"
+            self.runs += 1
+        else:
+            wide = self.runs % WIDE_EVERY == WIDE_EVERY - 1 or not self.starts
+            if wide:
+                start = self.fine.project_to(self.best_genes, self.coarse)
+                pop = 2 * (4 + int(3 * np.log(self.coarse.size))) * (1 + self.runs // (2 * WIDE_EVERY))
+                self.es = CMASearch(start, WIDE_STEP * H / self._coarse_rms, popsize=pop)
+                label = f"wide from the best, population {pop}"
+            else:
+                i = self.starts.pop(0)
+                self.es = CMASearch(self.screen_genes[i], START_STEP * H / self._coarse_rms)
+                label = f"from {self._screen_label(i)}"
+            self.runs += 1
+        self.run_meta = {"label": label, "kind": kind,
+                         "photons": self.min_photons if self.phase == "search"
+                         else self.max_photons, "best": -np.inf, "stall": 0,
+                         "start_evaluations": self.evaluations,
+                         "best_genes": self.es.mean.tolist()}
+
+    def _screen_label(self, i: int) -> str:
+        names = self.screen_names
+        return names[i] if i < len(names) else f"random quadratic {i}"
+
+    def _tell_search(self, genes, fitness, samples) -> None:
+        self._tell_run(genes, fitness, samples, fine=False,
+                       end=self._phase_end(SEARCH_SHARE))
+
+    def _tell_refine(self, genes, fitness, samples) -> None:
+        self._tell_run(genes, fitness, samples, fine=True,
+                       end=self._phase_end(SEARCH_SHARE + REFINE_SHARE))
+
+    def _phase_end(self, share: float) -> int:
+        return int(SCREEN_SIZE + share * max(self.budget - SCREEN_SIZE, 0))
+
+    def _lift(self, es_genes: np.ndarray) -> np.ndarray:
+        """The run's genes in its chromosome: a plane run searches the height alone."""
+        if self.run_meta.get("kind") != "plane":
+            return es_genes
+        genes = np.zeros(np.shape(es_genes)[:-1] + (self.coarse.size,))
+        genes[..., 0] = np.asarray(es_genes)[..., 0]
+        return genes
+
+    def _tell_run(self, genes, fitness, samples, fine: bool, end: int) -> None:
+        es, meta = self.es, self.run_meta
+        es.tell(self._pending["es_genes"], fitness)
+        i = int(np.argmax(fitness))
+        p = max(float(fitness[i]), 1.0 / meta["photons"])
+        noise = np.sqrt(p * (1 - p) / meta["photons"])
+        if fitness[i] > meta["best"] + noise:
+            meta["stall"] = 0
+        else:
+            meta["stall"] += 1
+        if fitness[i] > meta["best"]:
+            meta["best"] = float(fitness[i])
+            meta["best_genes"] = genes[i].tolist()
+        if fitness[i] > self.best_fitness or not np.isfinite(self.best_fitness):
+            self._set_best(genes[i] if fine else self._to_fine(genes[i]), float(fitness[i]))
+        traced = fitness[fitness >= 0]
+        if traced.size > 2 and np.std(traced) < 2 * noise and meta["photons"] < self.max_photons:
+            meta["photons"] = min(_photons(2 * meta["photons"], self.batches), self.max_photons)
+        chrom = self.fine if fine else self.coarse
+        converged = es.sigma * surface_rms(chrom, np.sqrt(np.diag(es.C))) < END_STEP * self.height
+        stalled = meta["stall"] >= STALL_GENERATIONS
+        out_of_budget = self.evaluations + es.popsize > end
+        if converged or stalled or out_of_budget:
+            self._end_run(fine, "converged" if converged else "stalled" if stalled else "budget")
+            if out_of_budget or (fine and self.refine_runs >= REFINE_RUNS):
+                self._next_phase()
+
+    def _end_run(self, fine: bool, why: str) -> None:
+        """Keep the run's mean and best as race candidates; log the run.
+
+        A refine run that ends before the budget hands its mean to the next
+        one, with half the step.
+        """
+        meta = self.run_meta
+        if self.phase == "refine":
+            self.refine_start, self.refine_step = self.es.mean.copy(), self.refine_step / 2
+        for genes in (self._lift(self.es.mean), np.asarray(meta["best_genes"])):
+            g = genes if fine else self._to_fine(genes)
+            self.cand_genes = np.concatenate([self.cand_genes, g[None]])
+        self.cand_labels += [f"{meta['label']}: mean", f"{meta['label']}: best"]
+        self.log.append({"phase": self.phase, "run": meta["label"], "ended": why,
+                         "evaluations": self.evaluations - meta["start_evaluations"],
+                         "best_noisy": meta["best"], "last_photons": meta["photons"]})
+        self.es = None
+
+    def _next_phase(self) -> None:
+        if self.es is not None:
+            self._end_run(self.phase == "refine", "budget")
+        screened = [self._to_fine(self.screen_genes[i]) for i in self.screened_best]
+        names = [f"screened: {self._screen_label(i)}" for i in self.screened_best]
+        if self.phase == "search":
+            self.cand_genes = np.concatenate([self.cand_genes, np.reshape(screened, (-1, self.fine.size))])
+            self.cand_labels += names
+            self._start_race("race")
+        elif self.phase == "refine":
+            lead = self.race_leader
+            refined = self.cand_genes[self.refine_first:]
+            self.cand_genes = np.concatenate([refined, self.race_genes[lead][None], self.plane_genes[None]])
+            self.cand_labels = (self.cand_labels[self.refine_first:]
+                                + [self.race_labels[lead], "best screened plane"])
+            self._start_race("final")
+
+    def _start_race(self, phase: str) -> None:
+        self.phase = phase
+        # only buildable candidates race (a search mean can break a limit its samples kept)
+        ok = self.limits.violation(self.heights(self.cand_genes)) == 0
+        self.cand_genes = self.cand_genes[ok]
+        self.cand_labels = [lab for lab, keep in zip(self.cand_labels, ok) if keep]
+        self.race = Race(len(self.cand_genes))
+        self.race_photons = _photons(RACE_PHOTONS * self.max_photons, self.batches)
+        if len(self.cand_genes) == 1:
+            self._finish_race()
+
+    def _tell_race(self, genes, fitness, samples) -> None:
+        self._race_round(samples)
+
+    def _tell_final(self, genes, fitness, samples) -> None:
+        self._race_round(samples)
+
+    def _race_round(self, samples) -> None:
+        self.race.add_round(samples)
+        self.race_photons *= 2
+        if self.race.done() or self.race.rounds >= RACE_ROUNDS:
+            self._finish_race()
+
+    def _finish_race(self) -> None:
+        lead = self.race.leader()
+        est = self.race.estimates()
+        self.log.append({"phase": self.phase, "run": "race", "winner": self.cand_labels[lead],
+                         "estimates": {lab: (None if np.isnan(e) else float(e))
+                                       for lab, e in zip(self.cand_labels, est)}})
+        self._set_best(self.cand_genes[lead], float(est[lead]))
+        if self.phase == "race":
+            self.race_genes = self.cand_genes.copy()
+            self.race_labels = list(self.cand_labels)
+            self.race_leader = lead
+            self.refine_start, self.refine_step = self.cand_genes[lead].copy(), REFINE_STEP
+            self.refine_first = len(self.cand_genes)
+            self.phase = "refine"
+            if self.evaluations >= self._phase_end(SEARCH_SHARE + REFINE_SHARE):
+                self._next_phase()
+        else:
+            self.phase = "done"
+
+    def _set_best(self, genes: np.ndarray, fitness: float) -> None:
+        self.best_genes = np.array(genes, dtype=np.float64)
+        self.best_fitness = float(fitness)
+
+    # ---- results and checkpoints ---------------------------------------------------
+
+    def result(self) -> tuple[np.ndarray, float]:
+        """(fine genes, fitness) of the best: after the final race, its winner on fresh photons."""
+        return self.best_genes.copy(), self.best_fitness
+
+    def initial(self) -> tuple[np.ndarray, float]:
+        """(fine genes, noisy fitness) of the best screened surface."""
+        return self.initial_genes.copy(), self.initial_fitness
+
+    def state(self) -> tuple[dict[str, np.ndarray], dict]:
+        arrays = {k: getattr(self, k) for k in self.ARRAYS}
+        if self.es is not None:
+            arrays |= self.es.state("es_")
+        if self.race is not None:
+            arrays |= self.race.state("race_")
+        meta = {k: getattr(self, k) for k in self.META}
+        meta |= {"rng": self.rng.bit_generator.state, "has_es": self.es is not None,
+                 "has_race": self.race is not None}
+        return arrays, json.loads(json.dumps(meta))
+
+    @classmethod
+    def restore(cls, design, x, y, arrays: dict, meta: dict) -> "Portfolio":
+        bitgen = getattr(np.random, meta["rng"]["bit_generator"])()
+        bitgen.state = meta["rng"]
+        opt = cls(design, x, y, np.random.Generator(bitgen))
+        for key in cls.ARRAYS:
+            setattr(opt, key, np.array(arrays[key], dtype=np.float64))
+        for key in cls.META:
+            setattr(opt, key, meta[key])
+        if meta["has_es"]:
+            opt.es = CMASearch.from_state(arrays, "es_")
+        if meta["has_race"]:
+            opt.race = Race.from_state(arrays, "race_")
+        return opt

@@ -361,11 +361,101 @@ def is_buildable(hf: Heightfield, z_hi: float, max_slope_deg: float | None,
     return float(max_curvature(z, hf.x, hf.y, float(z.min()), z_hi)[0]) <= 1.0 / min_radius
 
 
-def _censored_fit(hf: Heightfield, z: np.ndarray, z_lo: float, z_hi: float, floors: tuple):
+def _separable_maker(hf: Heightfield, z: np.ndarray, z_lo: float, z_hi: float, floors: tuple):
+    """make(lam, raise_floors, wall_lift) -> (SmoothSurface, residuals at the nodes): the tensor fit."""
+    ax = _axis_smoother(np.asarray(hf.x, np.float64))
+    ay = _axis_smoother(np.asarray(hf.y, np.float64))
+
+    def operator(a, lam: float) -> np.ndarray:
+        # least squares on [B; sqrt(lam) L] (stable where B^T B + lam P is not), plus a
+        # tiny ridge: n + 2 coefficients for n nodes, so lam -> 0 stays well posed
+        B, L = a[2], a[3]
+        n = B.shape[1]
+        M = np.vstack([B, np.sqrt(lam) * L, 1e-6 * np.eye(n)])
+        return np.linalg.pinv(M)[:, :B.shape[0]]
+
+    def make(lam: float, raise_floors: bool = False, wall_lift=None):
+        Ax, Ay = operator(ax, lam), operator(ay, lam)
+        coef = Ax @ z.T @ Ay.T                                            # (ncx, ncy)
+        if wall_lift is not None:
+            coef = wall_lift(coef)
+        if raise_floors:
+            coef = _raise_to_floors(coef, ax[0], ay[0], floors, hf)
+        spline = TensorSpline(ax[0], ay[0], coef, ax[1], ay[1])
+        surf = SmoothSurface(spline, z_lo, float(z_hi), tuple(floors), float(lam))
+        res = surf.grid(hf.x, hf.y) - z
+        return surf, res
+
+    return make
+
+
+def _largest_penalty(make, ok):
+    """The fit with the largest penalty (bisection on log lambda) whose residuals pass `ok`.
+
+    The least-penalised fit when none passes (and a warning).
+    """
+    lo, hi = _LOG_LAM_LO, _LOG_LAM_HI
+    best, best_res = make(float(np.exp(lo)))
+    if not ok(best_res):
+        log.warning("the least-smoothed fit departs %.3g mm rms / %.3g mm max",
+                    np.sqrt(np.mean(best_res**2)), np.abs(best_res).max())
+    top, top_res = make(float(np.exp(hi)))
+    if ok(top_res):
+        return top, top_res
+    for _ in range(_BISECTION_STEPS):
+        mid = 0.5 * (lo + hi)
+        surf, res = make(float(np.exp(mid)))
+        if ok(res):
+            best, best_res, lo = surf, res, mid
+        else:
+            hi = mid
+        if hi - lo < _LOG_LAM_RESOLUTION:
+            break
+    return best, best_res
+
+
+def plateau(on_plane: np.ndarray) -> np.ndarray:
+    """Nodes of a ``(ny, nx)`` mask with a grid neighbour also in it (a clipped plateau).
+
+    An isolated node on a clip plane is just the surface's lowest (highest)
+    point, such as each corner of a paraboloid: it is fitted like any other.
+    """
+    m = np.asarray(on_plane, dtype=bool)
+    nb = np.zeros_like(m)
+    nb[1:, :] |= m[:-1, :]
+    nb[:-1, :] |= m[1:, :]
+    nb[:, 1:] |= m[:, :-1]
+    nb[:, :-1] |= m[:, 1:]
+    return m & nb
+
+
+
+def _exact_fit(hf: Heightfield, z: np.ndarray, z_lo: float, z_hi: float, floors: tuple, make):
+    """Fit an already buildable surface through its nodes: (SmoothSurface, residuals) or None.
+
+    Without plateaus on the clip planes, the tensor fit with the largest
+    penalty that keeps every node within EXACT_FIT_MM.  With them,
+    `_censored_fit`.
+    """
+    top = plateau(z >= z_hi - 1e-9)
+    bottom = plateau(z <= z_lo + 1e-9)
+    if top.any() or bottom.any():
+        return _censored_fit(hf, z, z_lo, z_hi, floors, top, bottom)
+
+    def within(res) -> bool:
+        return np.abs(res).max() <= EXACT_FIT_MM
+
+    surf, res = _largest_penalty(lambda lam: make(lam, raise_floors=bool(floors)), within)
+    return (surf, res) if within(res) else None
+
+
+def _censored_fit(hf: Heightfield, z: np.ndarray, z_lo: float, z_hi: float, floors: tuple,
+                  top: np.ndarray, bottom: np.ndarray):
     """The smoothest spline through the free nodes within EXACT_FIT_MM, clip-plane nodes censored.
 
-    A node at the box top (or the lowest height) only asks the spline to be
-    at or above (below) that plane there: the plane cuts the part, so the
+    A plateau node (`top` / `bottom`, ``(ny, nx)`` masks) at the box top (or
+    the lowest height) only asks the spline to be at or above (below) that
+    plane there: the plane cuts the part, so the
     spline may run beyond it.  Such nodes get no weight unless the fit would
     break that; then they join the fit (a few passes of an active set).
     The penalty is the largest (bisection on log lambda) that keeps every
@@ -384,8 +474,7 @@ def _censored_fit(hf: Heightfield, z: np.ndarray, z_lo: float, z_hi: float, floo
     P = (sp.kron(Lx.T @ Lx, sp.identity(ncy)) + sp.kron(sp.identity(ncx), Ly.T @ Ly)).tocsr()
     ridge = 1e-10 * sp.identity(ncx * ncy, format="csr")
     target = z.T.ravel()
-    top = target >= z_hi - 1e-9
-    bottom = target <= z_lo + 1e-9
+    top, bottom = top.T.ravel(), bottom.T.ravel()          # the plateaus, in the fit's node order
     censored = top | bottom
 
     def fit(lam: float, weight: np.ndarray):
@@ -461,8 +550,9 @@ def smooth_heightfield(hf: Heightfield, tolerance: float, z_hi: float,
     max_departure = float(tolerance if max_departure is None else max_departure)
     z_lo = float(z.min())
     clipped = {"ceiling": float(np.mean(z >= z_hi - 1e-9)), "floor": float(np.mean(z <= z_lo + 1e-9))}
+    make = _separable_maker(hf, z, z_lo, z_hi, floors)
     if is_buildable(hf, z_hi, max_slope_deg, min_radius):
-        exact = _censored_fit(hf, z, z_lo, z_hi, floors)
+        exact = _exact_fit(hf, z, z_lo, z_hi, floors, make)
         if exact is not None:
             surf, res = exact
             dep = np.abs(res)
@@ -472,51 +562,11 @@ def smooth_heightfield(hf: Heightfield, tolerance: float, z_hi: float,
                 float(np.mean(dep > tolerance)),
                 (float(hf.x[i]), float(hf.y[j]), float(z[j, i]), float(z[j, i] + res[j, i])), clipped,
                 "already buildable: fitted through the nodes", max_slope_deg, exact=True)
-    ax = _axis_smoother(np.asarray(hf.x, np.float64))
-    ay = _axis_smoother(np.asarray(hf.y, np.float64))
-
-    def operator(a, lam: float) -> np.ndarray:
-        # least squares on [B; sqrt(lam) L] (stable where B^T B + lam P is not), plus a
-        # tiny ridge: n + 2 coefficients for n nodes, so lam -> 0 stays well posed
-        B, L = a[2], a[3]
-        n = B.shape[1]
-        M = np.vstack([B, np.sqrt(lam) * L, 1e-6 * np.eye(n)])
-        return np.linalg.pinv(M)[:, :B.shape[0]]
-
-    def make(lam: float, raise_floors: bool = False, wall_lift=None):
-        # tiny ridge: n + 2 coefficients for n nodes, so lam -> 0 stays well posed
-        Ax, Ay = operator(ax, lam), operator(ay, lam)
-        coef = Ax @ z.T @ Ay.T                                            # (ncx, ncy)
-        if wall_lift is not None:
-            coef = wall_lift(coef)
-        if raise_floors:
-            coef = _raise_to_floors(coef, ax[0], ay[0], floors, hf)
-        spline = TensorSpline(ax[0], ay[0], coef, ax[1], ay[1])
-        surf = SmoothSurface(spline, z_lo, float(z_hi), tuple(floors), float(lam))
-        res = surf.grid(hf.x, hf.y) - z
-        return surf, res
 
     def ok(res) -> bool:
         return np.sqrt(np.mean(res**2)) <= tolerance and np.abs(res).max() <= max_departure
 
-    lo, hi = _LOG_LAM_LO, _LOG_LAM_HI
-    best, best_res = make(float(np.exp(lo)))
-    if not ok(best_res):
-        log.warning("the least-smoothed fit departs %.3g mm rms / %.3g mm max (bounds %.3g / %.3g mm)",
-                    np.sqrt(np.mean(best_res**2)), np.abs(best_res).max(), tolerance, max_departure)
-    top, top_res = make(float(np.exp(hi)))
-    if ok(top_res):
-        best, best_res = top, top_res
-    else:
-        for _ in range(_BISECTION_STEPS):
-            mid = 0.5 * (lo + hi)
-            surf, res = make(float(np.exp(mid)))
-            if ok(res):
-                best, best_res, lo = surf, res, mid
-            else:
-                hi = mid
-            if hi - lo < _LOG_LAM_RESOLUTION:
-                break
+    best, best_res = _largest_penalty(make, ok)
     limited_by = "departure bounds"
     if max_slope_deg is not None:
         best, best_res, raised = _wall_slopes(make, best, hf, z, max_slope_deg, floors)

@@ -21,6 +21,8 @@ nx = 16
 ny = 16
 modes = 4
 [ga]
+optimizer = "{optimizer}"
+evaluations = {evaluations}
 population = {population}
 generations = {generations}
 photons = {photons}
@@ -31,15 +33,21 @@ seed = {seed}
 
 
 def tiny_design(tmp_path: Path, *, kind: str = "parallel", face: str = "window",
+                optimizer: str = "portfolio", evaluations: int = 300,
                 population: int = 12, generations: int = 3, photons: int = 200,
                 seed: int = 1, name: str = "tiny.toml") -> Path:
-    """Write a tiny design (16 x 16 grid, 49 genes, M = 5 batches) and return its path."""
+    """Write a tiny design (16 x 16 grid, M = 5 batches) and return its path.
+
+    The portfolio (the default optimizer) spends `evaluations`; the GA and
+    CMA-ES (`optimizer`) run `population` x (`generations` + 1) on 49 FFT genes.
+    """
     if face == "window":
         height, cu, cv = 50.0, 50.0, 40.0
     else:
         height, cu, cv = 15.0, 40.0, 7.5
     path = Path(tmp_path) / name
     path.write_text(TINY.format(kind=kind, face=face, height=height, cu=cu, cv=cv,
+                                optimizer=optimizer, evaluations=evaluations,
                                 population=population, generations=generations,
                                 photons=photons, seed=seed), encoding="utf-8")
     return path
@@ -47,4 +55,5 @@ def tiny_design(tmp_path: Path, *, kind: str = "parallel", face: str = "window",
 
 def run_files(out: Path) -> dict[str, bytes]:
     """The deterministic outputs of a run folder, as bytes."""
-    return {name: (Path(out) / name).read_bytes() for name in ("surface.npz", "surface.json")}
+    return {name: (Path(out) / name).read_bytes()
+            for name in ("surface.npz", "surface.json", "initial.npz")}

@@ -127,12 +127,17 @@ def test_legendre_genes_are_amplitudes_and_ordered_low_to_high():
 
 
 def test_the_surface_basis_setting_picks_the_chromosome(tmp_path):
-    design = load_design(tiny_design(tmp_path))
-    assert isinstance(make_chromosome(design.surface), FourierChromosome)
+    design = load_design(tiny_design(tmp_path, optimizer="ga"))
+    s = design.surface
+    assert s.resolved("ga") == ("fft", 4) and s.resolved("portfolio") == ("legendre", 4)
+    assert isinstance(make_chromosome(*s.resolved("ga")[:1], s.nx, s.ny, 4), FourierChromosome)
     leg = override_sections(design, ["surface.basis='legendre'", "surface.modes=3"])
-    assert isinstance(make_chromosome(leg.surface), LegendreChromosome)
+    assert isinstance(make_chromosome(leg.surface.basis, 16, 16, 3), LegendreChromosome)
+    assert override_sections(design, ["surface.basis=legendre", "surface.modes=0"]).surface.resolved("ga")[1] == 6
     with pytest.raises(InputError, match="modes"):
-        override_sections(design, ["surface.basis=legendre", "surface.modes=0"])
+        override_sections(design, ["surface.basis=legendre", "surface.modes=17"])
+    with pytest.raises(InputError, match="basis"):   # the portfolio searches Legendre genes
+        override_sections(design, ["surface.basis=fft", "ga.optimizer=portfolio"])
     with pytest.raises(InputError, match="ga.nope"):
         override_sections(design, ["ga.nope=1"])
     assert override_sections(design, ["ga.elite_pool=false"]).ga.elite_pool is False
@@ -163,7 +168,7 @@ def test_focused_initial_population_beats_the_centred_one_on_the_antenna(tmp_pat
     from pipeline.trace.kernel import trace_population
     from pipeline.trace.scene import Scene
 
-    design = load_design(tiny_design(tmp_path))
+    design = load_design(tiny_design(tmp_path, optimizer="ga"))
     design = override_sections(design, ["surface.nx=32", "surface.ny=32", "surface.modes=0"])
     best = {}
     for initial in ("spheres", "focused"):

@@ -22,9 +22,11 @@ def _problem(planes: float) -> Problem:
 def test_planes_replace_the_flattest_sections_and_span_the_allowed_heights():
     problem = _problem(0.25)
     z = problem.heights(problem.initial_genes(20))
-    flat = [k for k in range(20) if np.ptp(z[k]) < 1e-6]
+    # flat away from the wall sensor (next to it the clearance skirt blends in)
+    away = z[:, :, 2:]
+    flat = [k for k in range(20) if np.ptp(away[k]) < 1e-6]
     assert len(flat) >= 5
-    heights = sorted(float(z[k].mean()) for k in flat)
+    heights = sorted(float(away[k].mean()) for k in flat)
     # lowest: just over the sensor's top edge (7.5 + 3 = 10.5 mm); highest: the box top
     assert heights[0] == np.float64(10.5) or abs(heights[0] - 10.5) < 1e-6
     assert abs(heights[-1] - 15.0) < 1e-6
@@ -35,4 +37,4 @@ def test_planes_replace_the_flattest_sections_and_span_the_allowed_heights():
 def test_no_planes_by_default():
     problem = _problem(0.0)
     z = problem.heights(problem.initial_genes(20))
-    assert sum(np.ptp(z[k]) < 1e-6 for k in range(20)) <= 2  # only clipped flat tops
+    assert sum(np.ptp(z[k][:, 2:]) < 1e-6 for k in range(20)) <= 2  # only clipped flat tops

@@ -22,7 +22,7 @@ ROOT = Path(__file__).resolve().parents[1]
 
 
 def test_run_writes_the_artifacts(tmp_path):
-    design = load_design(tiny_design(tmp_path, generations=2))
+    design = load_design(tiny_design(tmp_path, optimizer="ga", generations=2))
     res = optimize(design, tmp_path / "out")
     out = tmp_path / "out"
     hf = load_surface(out / "surface.npz", 100.0, 80.0, 50.0)
@@ -38,10 +38,33 @@ def test_run_writes_the_artifacts(tmp_path):
     assert meta["seed"] != design.ga.seed  # the re-trace uses an independent seed
     arrays, ck = checkpoint.load_checkpoint(out / "checkpoint.npz")
     assert ck["state"]["generation"] == 2
+    assert (out / "initial.npz").is_file()
+
+
+def test_the_default_run_writes_the_artifacts_and_its_log(tmp_path):
+    import json
+
+    design = load_design(tiny_design(tmp_path, evaluations=300))
+    assert design.ga.optimizer == "portfolio"
+    res = optimize(design, tmp_path / "out")
+    out = tmp_path / "out"
+    meta = json.loads((out / "surface.json").read_text())
+    assert meta["made_by"]["optimizer"] == "portfolio"
+    rows = history.read(out / "history.csv")
+    assert rows[0]["evaluations"] == 200                    # the screen, in one step
+    assert rows[-1]["evaluations"] == res.evaluations <= 300 + 40   # races add a few
+    phases = [e["phase"] for e in meta["made_by"]["log"]]
+    assert phases[0] == "search" and "race" in phases and phases[-1] == "final"
+    # the result, the initial best and the best plane, on the same fresh photons
+    assert meta["initial"]["efficiency"] <= res.efficiency + 4 * res.stderr
+    assert meta["versus_best_plane"]["verdict"] in (
+        "beats the best plane", "no better than the best plane", "worse than the best plane",
+        "the result is the best plane")
+    assert (out / "initial.npz").is_file()
 
 
 def test_heights_stay_in_the_box_and_off_the_wall_sensor(tmp_path):
-    design = load_design(tiny_design(tmp_path, face="x0", generations=2))
+    design = load_design(tiny_design(tmp_path, face="x0"))
     res = optimize(design, tmp_path / "out")
     z = res.surface.z
     assert z.min() > 0 and z.max() <= 15.0
@@ -50,40 +73,48 @@ def test_heights_stay_in_the_box_and_off_the_wall_sensor(tmp_path):
 
 
 def test_same_seed_same_result_and_other_seed_differs(tmp_path):
-    design = load_design(tiny_design(tmp_path, generations=2))
+    design = load_design(tiny_design(tmp_path))
     optimize(design, tmp_path / "a")
     optimize(design, tmp_path / "b")
     assert run_files(tmp_path / "a") == run_files(tmp_path / "b")
     optimize(design.replace(ga=dataclasses.replace(design.ga, seed=2)), tmp_path / "c")
-    assert run_files(tmp_path / "a")["surface.npz"] != run_files(tmp_path / "c")["surface.npz"]
+    # other photons and other random starts: another search (the surface itself may be
+    # the same family member when nothing beats it)
+    best = [[r["best"] for r in history.read(tmp_path / d / "history.csv")] for d in "ac"]
+    assert best[0] != best[1]
+    assert run_files(tmp_path / "a")["surface.json"] != run_files(tmp_path / "c")["surface.json"]
 
 
 @pytest.mark.slow
 def test_a_short_run_improves_fitness(tmp_path):
-    # arapuca-like parallel beam: the spheres start poor and the GA finds better quickly
-    design = load_design(tiny_design(tmp_path, face="x0", population=24, generations=12,
-                                     photons=400))
+    # arapuca-like parallel beam: the families start poor and the search finds better
+    design = load_design(tiny_design(tmp_path, face="x0", evaluations=1200, photons=400))
     res = optimize(design, tmp_path / "out")
-    rows = history.read(tmp_path / "out" / "history.csv")
-    # the re-traced best beats every initial sphere re-traced on the same fresh photons
-    from pipeline.trace.kernel import trace_population
-    from pipeline.trace.scene import Scene
-    problem = Problem.from_design(design)
-    init = trace_population(Scene.from_design(design), problem.x, problem.y,
-                            problem.heights(problem.initial_genes(24)), 4000, res.summary["seed"])
-    assert res.efficiency > init.efficiency.max() + 2 * res.stderr
+    first = res.summary["initial"]     # the best screened surface, on the same fresh photons
+    assert res.efficiency > first["efficiency"]
+    assert first["z"] > 2              # paired (result - initial): significantly better
+    # the paper's GA, for comparison: its population improves on the same box
+    ga = load_design(tiny_design(tmp_path, face="x0", optimizer="ga", population=24,
+                                 generations=12, photons=400, name="ga.toml"))
+    optimize(ga, tmp_path / "ga")
+    rows = history.read(tmp_path / "ga" / "history.csv")
     assert rows[-1]["mean"] > rows[0]["mean"]
 
 
-def test_resume_after_an_exception_is_bit_identical(tmp_path):
-    design = load_design(tiny_design(tmp_path, generations=4))
+@pytest.mark.parametrize("optimizer", ["portfolio", "ga"])
+def test_resume_after_an_exception_is_bit_identical(tmp_path, optimizer):
+    design = load_design(tiny_design(tmp_path, optimizer=optimizer, generations=4))
     optimize(design, tmp_path / "ref")
+    steps = [r["generation"] for r in history.read(tmp_path / "ref" / "history.csv")]
 
     class Boom(Exception):
         pass
 
+    # the portfolio: stop mid-search, with a CMA-ES run and its rng in flight
+    stop_at = 2 if optimizer == "ga" else steps[len(steps) // 2]
+
     def crash(record, seconds):
-        if record.generation == 2:
+        if record.generation == stop_at:
             raise Boom
 
     with pytest.raises(Boom):
@@ -92,12 +123,12 @@ def test_resume_after_an_exception_is_bit_identical(tmp_path):
     optimize(design, tmp_path / "run", resume=True)
     assert run_files(tmp_path / "ref") == run_files(tmp_path / "run")
     gens = [r["generation"] for r in history.read(tmp_path / "run" / "history.csv")]
-    assert gens == [0, 1, 2, 3, 4]
+    assert gens == steps
 
 
 @pytest.mark.slow
 def test_resume_after_sigkill_is_bit_identical(tmp_path):
-    path = tiny_design(tmp_path, generations=40, photons=400)
+    path = tiny_design(tmp_path, evaluations=1000, photons=400)
     design = load_design(path)
     optimize(design, tmp_path / "ref")
     out = tmp_path / "run"
@@ -123,12 +154,12 @@ def test_resume_after_sigkill_is_bit_identical(tmp_path):
     optimize(design, out, resume=True)
     assert run_files(tmp_path / "ref") == run_files(out)
     gens = [r["generation"] for r in history.read(out / "history.csv")]
-    assert gens == list(range(41))
+    assert gens == [r["generation"] for r in history.read(tmp_path / "ref" / "history.csv")]
 
 
 def test_resume_refuses_another_design(tmp_path):
     from pipeline.errors import InputError
-    design = load_design(tiny_design(tmp_path, generations=1))
+    design = load_design(tiny_design(tmp_path, optimizer="ga", generations=1))
     optimize(design, tmp_path / "out")
     other = design.replace(ga=dataclasses.replace(design.ga, population=10))
     with pytest.raises(InputError, match="other design"):
@@ -150,8 +181,7 @@ def test_workers_do_not_change_the_result(tmp_path):
 
 
 def test_cmaes_runs_and_resumes_bit_identical(tmp_path):
-    design = load_design(tiny_design(tmp_path, generations=4))
-    design = design.replace(ga=dataclasses.replace(design.ga, optimizer="cmaes"))
+    design = load_design(tiny_design(tmp_path, optimizer="cmaes", generations=4))
     optimize(design, tmp_path / "ref")
 
     def crash(record, seconds):
@@ -166,9 +196,9 @@ def test_cmaes_runs_and_resumes_bit_identical(tmp_path):
 
 
 def test_cmaes_noise_handler_counts_its_reevaluations(tmp_path):
-    design = load_design(tiny_design(tmp_path, generations=2, population=20))
-    noisy = design.replace(ga=dataclasses.replace(design.ga, optimizer="cmaes"))
-    quiet = design.replace(ga=dataclasses.replace(design.ga, optimizer="cmaes", cma_noise=False))
+    design = load_design(tiny_design(tmp_path, optimizer="cmaes", generations=2, population=20))
+    noisy = design
+    quiet = design.replace(ga=dataclasses.replace(design.ga, cma_noise=False))
     a = optimize(noisy, tmp_path / "a")
     b = optimize(quiet, tmp_path / "b")
     assert b.evaluations == 60

@@ -13,10 +13,10 @@ from ga_helpers import tiny_design
 def test_optimize_writes_the_run_folder(tmp_path, capsys):
     design = tiny_design(tmp_path)
     out = tmp_path / "out"
-    assert main(["optimize", str(design), "--out", str(out), "--generations", "1",
+    assert main(["optimize", str(design), "--out", str(out), "--optimizer", "ga", "--generations", "1",
                  "--population", "6", "--photons", "100", "--seed", "3", "--quiet"]) == 0
     assert {p.name for p in out.iterdir()} == {"surface.npz", "surface.json", "history.csv",
-                                                "checkpoint.npz"}
+                                                "checkpoint.npz", "initial.npz"}
     meta = json.loads((out / "surface.json").read_text())
     assert meta["generation"] == 1 and meta["made_by"]["run_seed"] == 3
     assert meta["made_by"]["ga"]["population"] == 6
@@ -25,7 +25,7 @@ def test_optimize_writes_the_run_folder(tmp_path, capsys):
 
 
 def test_progress_bar_and_summary_line(tmp_path, capsys):
-    design = tiny_design(tmp_path, generations=1, population=4, photons=100)
+    design = tiny_design(tmp_path, evaluations=250, photons=100)
     assert main(["optimize", str(design), "--out", str(tmp_path / "o")]) == 0
     err = capsys.readouterr().err
     assert "efficiency" in err and "fresh photons" in err

@@ -47,13 +47,15 @@ SLOPE_ALLOWANCE = 1.05
 
 
 def soft_max(a: np.ndarray, b: np.ndarray, width: float) -> np.ndarray:
-    """A smooth maximum of `a` and `b`: >= both, equal to the larger far from a tie."""
-    return 0.5 * (a + b + np.sqrt((a - b) ** 2 + width**2)) - 0.5 * width * np.exp(-np.abs(a - b) / width)
+    """A smooth maximum of `a` and `b`: >= both, twice differentiable, exactly the larger
+    where they differ by `width` or more (the cubic polynomial blend)."""
+    h = np.maximum(width - np.abs(a - b), 0.0) / width
+    return np.maximum(a, b) + h**3 * width / 6.0
 
 
 def soft_plus(t: np.ndarray, width: float) -> np.ndarray:
-    """A smooth max(t, 0) (``width * log(1 + exp(t / width))``)."""
-    return width * np.logaddexp(0.0, np.asarray(t) / width)
+    """A smooth max(t, 0): `soft_max(t, 0, width)`."""
+    return soft_max(np.asarray(t, dtype=np.float64), 0.0, width)
 
 
 @dataclass(frozen=True)
@@ -149,8 +151,9 @@ def sensor_skirts(design, x: np.ndarray, y: np.ndarray, clearance: float, slope:
         zone_along = np.abs(along - cu) - (su / 2.0 + clearance)
         zone_wall = depth_in - clearance
         dist = np.hypot(soft_plus(zone_along, BLEND_MM), soft_plus(zone_wall, BLEND_MM))
-        skirt = top - slope * soft_plus(dist - 2.0 * BLEND_MM, BLEND_MM)
-        # lift it so that it clears the top edge everywhere in the zone (soft_plus is never 0)
+        # soft_plus is BLEND_MM / 6 at 0: the skirt is flat (at the top edge) over the zone,
+        # and falls at the slope limit from its rounded edge on
+        skirt = top - slope * soft_plus(dist - np.hypot(BLEND_MM / 6, BLEND_MM / 6), BLEND_MM)
         zone = (zone_along <= 0) & (zone_wall <= 0)
         lift = float(np.max(top - skirt[zone])) if zone.any() else 0.0
         skirts.append(skirt + max(lift, 0.0))

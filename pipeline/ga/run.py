@@ -104,8 +104,9 @@ class Problem:
         n_planes = int(round(self.design.ga.planes * population))
         if n_planes:
             # the largest radii are the flattest sections: planes take their places
+            # flat planes: decoding puts the sensor skirts back (`FabricationLimits.project`)
             heights = plane_heights(self.design, self.floor, n_planes)
-            z[population - n_planes:] = np.maximum(heights[:, None, None], self.floor)
+            z[population - n_planes:] = heights[:, None, None]
         return self.chromosome.encode(z)
 
 
@@ -414,7 +415,8 @@ def _finish(design, scene, opt, x, y, out_dir: Path) -> OptimizeResult:
         },
     }
     if getattr(opt, "log", None):
-        summary["made_by"]["log"] = opt.log
+        # keys sorted, as the checkpoint stores them, so a resumed run writes the same bytes
+        summary["made_by"]["log"] = json.loads(json.dumps(opt.log, sort_keys=True))
     save_surface(out_dir / "surface.npz", hf)
     save_surface(out_dir / "initial.npz", Heightfield(x.copy(), y.copy(), init_z))
     write_json(out_dir / "surface.json", summary)

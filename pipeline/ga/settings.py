@@ -175,11 +175,11 @@ def override_sections(design, assignments: list[str], source: str = "--set"):
         except tomllib.TOMLDecodeError:
             value = raw.strip()
         tables[section][name] = value
-    changes = {}
+    changes = {section: parse_section(tables[section], cls, source, section)  # DesignError names the key
+               for section, cls in SECTIONS.items()}
+    out = design.replace(**changes)
     for section, cls in SECTIONS.items():
-        values = parse_section(tables[section], cls, source, section)   # DesignError names the key
-        problem = cls.validate_against(values, design)
+        problem = cls.validate_against(changes[section], out)
         if problem:
             raise InputError(source, f"{section}.{problem[0]}", problem[1])
-        changes[section] = values
-    return design.replace(**changes)
+    return out

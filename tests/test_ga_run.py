@@ -57,9 +57,9 @@ def test_the_default_run_writes_the_artifacts_and_its_log(tmp_path):
     assert phases[0] == "search" and "race" in phases and phases[-1] == "final"
     # the result, the initial best and the best plane, on the same fresh photons
     assert meta["initial"]["efficiency"] <= res.efficiency + 4 * res.stderr
-    assert meta["versus_best_plane"]["verdict"] in (
-        "beats the best plane", "no better than the best plane", "worse than the best plane",
-        "the result is the best plane")
+    verdict = meta["versus_best_plane"]["verdict"]
+    assert verdict in ("beats the best plane", "no better than the best plane",
+                       "worse than the best plane") or verdict.startswith("the result is a plane")
     assert (out / "initial.npz").is_file()
 
 

@@ -83,6 +83,9 @@ REFINE_RUNS = 3
 DISTINCT_RMS = 0.05
 #: The best distinct screened surfaces that race beside the search results.
 SCREENED_IN_RACE = 3
+#: The final race keeps the best plane unless its leader beats it by this many paired
+#: standard errors (one-sided p < 0.025).
+PLANE_Z = 2.0
 #: Race photons in the first round, as a multiple of `photons`; rounds double it.
 RACE_PHOTONS = 2
 RACE_ROUNDS = 4
@@ -422,6 +425,8 @@ class Portfolio:
 
     def _finish_race(self) -> None:
         lead = self.race.leader()
+        if self.phase == "final":
+            lead = self.race.leader_over(len(self.cand_genes) - 1, PLANE_Z)   # the plane is last
         est = self.race.estimates()
         self.log.append({"phase": self.phase, "run": "race", "winner": self.cand_labels[lead],
                          "estimates": {lab: (None if np.isnan(e) else float(e))

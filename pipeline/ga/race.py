@@ -80,6 +80,21 @@ class Race:
         idx = np.flatnonzero(self.alive)
         return int(idx[np.argmax(self.estimates()[idx])])
 
+    def leader_over(self, incumbent: int, z: float) -> int:
+        """The leader, unless it beats `incumbent` by less than `z` paired standard errors.
+
+        The simpler candidate (the final race's best plane) keeps its place
+        when the race cannot tell the leader from it: picking the top of
+        several noisy estimates favours the luckiest, and a plane is the
+        design a detector physicist can check by hand.
+        """
+        lead = self.leader()
+        if lead == incumbent or not self.alive[incumbent]:
+            return lead
+        both = ~np.isnan(self.batches[[lead, incumbent]]).any(axis=0)
+        diff = paired_difference(self.batches[lead, both], self.batches[incumbent, both])
+        return lead if diff["z"] > z else incumbent
+
     def done(self) -> bool:
         return int(self.alive.sum()) <= 1
 

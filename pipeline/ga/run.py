@@ -382,14 +382,17 @@ def _finish(design, scene, opt, x, y, out_dir: Path) -> OptimizeResult:
     batches = FINAL_BATCHES if ga.retrace_photons % FINAL_BATCHES == 0 and ga.retrace_photons >= 2 * FINAL_BATCHES else 1
     pop = trace_population(scene, x, y, np.stack([hf.z, init_z, plane_z]), ga.retrace_photons, seed, batches)
     per_batch = pop.detected_by_batch / (ga.retrace_photons / batches)
-    is_plane = bool(np.allclose(hf.z, plane_z) or np.ptp(hf.z) == 0)
+    limits = FabricationLimits.from_design(design, x, y)
+    level = float(np.median(hf.z))
+    is_plane = bool(np.allclose(hf.z, limits.project(np.full_like(hf.z, level)), atol=1e-9))
     plane = _versus(per_batch[0], per_batch[2], ga.retrace_photons) | {"height": plane_height}
     if batches > 1 and not is_plane:
         plane["verdict"] = ("beats the best plane" if plane["z"] > 1.645 else
                             "no better than the best plane" if plane["z"] > -1.645 else
                             "worse than the best plane")
     else:
-        plane["verdict"] = "the result is the best plane" if is_plane else "not tested (too few photons)"
+        plane["verdict"] = (f"the result is a plane ({level:.4g} mm)" if is_plane
+                            else "not tested (too few photons)")
     initial = _versus(per_batch[0], per_batch[1], ga.retrace_photons) | {"selection_fitness": init_fitness}
     summary = {
         "design": design.name,

@@ -1,0 +1,175 @@
+"""The default optimiser's parts, each alone: CMA-ES, races, fabrication limits, families,
+and the portfolio's promises (at least the best plane, at least its initial best, better
+than the paper's GA at the same budget)."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+
+import numpy as np
+import pytest
+
+from pipeline.design import design_from_dict, load_design
+from pipeline.ga.cma_search import CMASearch
+from pipeline.ga.fabrication import FabricationLimits, soft_max
+from pipeline.ga.families import paraboloid_family, starting_surfaces
+from pipeline.ga.race import Race, paired_difference
+from pipeline.ga.run import optimize
+
+from ga_helpers import tiny_design
+
+CELL = {
+    "name": "cell", "box": {"width": 100.0, "depth": 80.0, "height": 15.0},
+    "sensor": {"face": "x0", "center": [40.0, 7.5], "size": [6.0, 6.0]},
+    "source": {"kind": "parallel"},
+}
+
+
+def _grid(design, n=64):
+    return np.linspace(0, design.box.width, n), np.linspace(0, design.box.depth, n)
+
+
+# ---- CMA-ES -------------------------------------------------------------------------
+
+def test_cma_search_converges_on_a_quadratic():
+    rng = np.random.default_rng(3)
+    target = np.linspace(-2, 3, 10)
+    es = CMASearch(np.zeros(10), 1.0)
+    for _ in range(400):
+        X = es.ask(rng)
+        es.tell(X, -np.sum((X - target) ** 2 * np.arange(1, 11), axis=1))   # ill-conditioned
+    assert np.abs(es.mean - target).max() < 1e-5
+
+
+def test_cma_search_state_round_trip_is_bit_identical():
+    rng_a, rng_b = np.random.default_rng(5), np.random.default_rng(5)
+    a = CMASearch(np.ones(4), 0.5, scales=[1, 1, 0.5, 0.25])
+    for _ in range(3):
+        X = a.ask(rng_a)
+        a.tell(X, -np.sum(X**2, axis=1))
+        rng_b.standard_normal((a.popsize, 4))       # keep the twin's stream in step
+    b = CMASearch.from_state(a.state("p_"), "p_")
+    for _ in range(3):
+        Xa, Xb = a.ask(rng_a), b.ask(rng_b)
+        np.testing.assert_array_equal(Xa, Xb)
+        a.tell(Xa, -np.sum(Xa**2, axis=1))
+        b.tell(Xb, -np.sum(Xb**2, axis=1))
+    np.testing.assert_array_equal(a.C, b.C)
+
+
+# ---- races ----------------------------------------------------------------------------
+
+def test_a_race_drops_the_clearly_worse_and_keeps_the_equal():
+    rng = np.random.default_rng(0)
+    race = Race(3)
+    for _ in range(4):
+        n = int(race.alive.sum())
+        base = rng.binomial(1000, 0.5, 10) / 1000            # shared photons: the pairs move together
+        levels = np.array([0.0, 0.0, -0.05])[race.alive]
+        race.add_round(base[None, :] + levels[:, None] + rng.normal(0, 0.002, (n, 10)))
+    assert list(race.alive) == [True, True, False]
+    assert race.leader() in (0, 1)
+
+
+def test_paired_difference_uses_the_spread_of_the_pairs():
+    a = np.array([0.50, 0.52, 0.49, 0.51] * 10)
+    out = paired_difference(a + 0.01, a)
+    assert out["difference"] == pytest.approx(0.01) and out["stderr"] == pytest.approx(0.0, abs=1e-12)
+    assert out["p_value"] == 0.0
+    noisy = paired_difference(a, a[::-1])
+    assert abs(noisy["z"]) < 1 and 0.2 < noisy["p_value"] < 0.8
+
+
+# ---- fabrication limits -----------------------------------------------------------------
+
+def test_soft_max_is_the_max_away_from_a_tie_and_smooth_at_it():
+    a = np.linspace(-5, 5, 1001)
+    m = soft_max(a, 0.0, 2.0)
+    assert np.all(m >= np.maximum(a, 0.0))
+    np.testing.assert_array_equal(m[np.abs(a) >= 2.0], np.maximum(a, 0.0)[np.abs(a) >= 2.0])
+    assert np.abs(np.diff(m, 2)).max() < 2e-3          # no kink (a kink would jump by 1e-2 here)
+
+
+def test_the_sensor_skirt_keeps_a_wall_sensor_uncovered_and_is_itself_buildable():
+    design = design_from_dict(CELL)
+    x, y = _grid(design)
+    limits = FabricationLimits.from_design(design, x, y)
+    floor = limits.project(np.full((1, y.size, x.size), 0.0))[0]      # the lowest surface there is
+    span = (y >= 37) & (y <= 43)
+    assert np.all(floor[span, 0] >= 10.5 - 1e-9)                      # the sensor's top edge
+    assert np.all(floor[:, x > 20] == pytest.approx(limits.floor))    # the floor, away from it
+    assert limits.violation(floor[None])[0] == 0.0                    # no slot, no crease
+
+
+def test_steep_and_tight_surfaces_are_scored_unbuildable():
+    design = design_from_dict(CELL)
+    x, y = _grid(design)
+    limits = FabricationLimits.from_design(design, x, y)
+    X, Y = np.meshgrid(x, y)
+    ramp = limits.project(np.clip(60 - 1.5 * X, 0, 15)[None])          # 56 degrees
+    bump = limits.project((12 - 2.0 * np.exp(-((X - 60) ** 2 + (Y - 40) ** 2) / 2.0))[None])
+    gentle = limits.project((12 - 0.02 * (X - 50) ** 2 / 10)[None])
+    v = limits.violation(np.concatenate([ramp, bump, gentle]))
+    assert v[0] > 0 and v[1] > 0 and v[2] == 0
+
+
+# ---- families -------------------------------------------------------------------------------
+
+def test_the_focused_paraboloids_focus_a_parallel_beam_on_a_window_sensor():
+    from pipeline.trace.kernel import trace_population
+    from pipeline.trace.scene import Scene
+
+    design = design_from_dict({**CELL, "box": {"width": 60.0, "depth": 50.0, "height": 40.0},
+                               "sensor": {"face": "window", "center": [20.0, 30.0], "size": [4.0, 4.0]}})
+    x, y = _grid(design)
+    fam = paraboloid_family(design, x, y, n_vertex=2, n_focal=3)
+    focused = [k for k, n in enumerate(fam.names) if n.startswith("focused")]
+    assert len(focused) == 12
+    zs = FabricationLimits.from_design(design, x, y).project(fam.z[focused])
+    eff = trace_population(Scene.from_design(design), x, y, zs, 4000, 1).efficiency
+    assert eff.max() > 0.95                 # an off-centre sensor: the focus, not the centre
+
+
+def test_wall_sensor_paraboloids_stand_on_the_sensor_wall():
+    design = design_from_dict(CELL)
+    x, y = _grid(design, 65)
+    fam = paraboloid_family(design, x, y, n_vertex=2, n_focal=2)
+    for z in fam.z:
+        j, i = np.unravel_index(np.argmax(z), z.shape)
+        assert i == 0 and abs(y[j] - 40.0) < 1.3       # the vertex: on x0, below the sensor
+    names = starting_surfaces(design, x, y, 0.3).names
+    assert any(n.startswith("plane 10.5") for n in names)      # a plane at the sensor's top edge
+    assert any(n.startswith("wedge") for n in names)
+
+
+# ---- the portfolio's promises ---------------------------------------------------------------
+
+def test_the_default_keeps_at_least_its_initial_best_and_the_best_plane(tmp_path):
+    design = load_design(tiny_design(tmp_path, kind="isotropic", face="x0", evaluations=400, photons=400))
+    res = optimize(design, tmp_path / "out")
+    s = res.summary
+    assert s["initial"]["z"] > -2            # the screened best races to the end
+    assert s["versus_best_plane"]["verdict"] != "worse than the best plane"
+
+
+@pytest.mark.slow
+def test_the_default_beats_the_papers_ga_at_the_same_budget(tmp_path):
+    design = load_design(tiny_design(tmp_path, face="x0", evaluations=1200, photons=400))
+    ours = optimize(design, tmp_path / "ours")
+    ga = design.replace(ga=dataclasses.replace(design.ga, optimizer="ga", population=40, generations=29))
+    paper = optimize(ga, tmp_path / "ga")
+    assert paper.evaluations == 1200
+    assert ours.efficiency > paper.efficiency + 0.1
+
+
+def test_run_reports_the_initial_best_on_fresh_photons(tmp_path):
+    from pipeline.chain import initial_best
+    from pipeline.ga import history
+
+    design = load_design(tiny_design(tmp_path, evaluations=300))
+    optimize(design, tmp_path / "out")
+    meta = json.loads((tmp_path / "out" / "surface.json").read_text())
+    first = history.read(tmp_path / "out" / "history.csv")[0]["best"]
+    assert initial_best(tmp_path / "out") == meta["initial"]["efficiency"]
+    assert initial_best(tmp_path / "out") != first      # not the argmax on the photons that chose it

@@ -76,6 +76,19 @@ def test_a_child_displaces_only_the_weakest_elite_and_only_when_significant():
     assert list(ga.elite_n) == [3, 1]
 
 
+def test_a_child_exactly_as_good_rarely_displaces_an_elite():
+    # every individual draws from the same distribution: any displacement is noise.
+    # Testing every child on the photons that ranked it displaced one in ~40 % of
+    # generations; the challenger, tested once on new photons, in <= alpha.
+    rng = np.random.default_rng(0)
+    P = 20
+    ga = GeneticAlgorithm(np.zeros((P, 3)), GASettings(population=P, elites=2, batches=10),
+                          0.1, np.random.default_rng(1))
+    for _ in range(400):
+        ga.tell(rng.binomial(200, 0.3, (P, 10)) / 200)
+    assert ga.displacements / 399 < 0.05
+
+
 def test_without_pooling_the_elites_are_the_top_of_this_generation():
     ga = _ga(elite_pool=False)
     ga.tell(_samples([0.5, 0.9, 0.1, 0.8, 0.2, 0.3]))

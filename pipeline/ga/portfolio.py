@@ -9,7 +9,7 @@ measured on the generated zoo (benchmarks/design_zoo.py, docs/results.md).
    cheap photons (`photons / 4`) on common random numbers.
 2. **Search.**  CMA-ES (`cma_search.py`) in the coarse chromosome, Legendre
    degree <= 2 per axis (9 genes: every plane, wedge, paraboloid and saddle),
-   restarted from the best distinct screened surfaces in turn (every third
+   restarted from the best distinct screened surfaces in turn (every fourth
    run from the best so far with a wider step and twice the population,
    IPOP style), each run with its own photon count that doubles, up to
    `photons`, whenever the population's spread falls to the binomial noise.
@@ -18,7 +18,7 @@ measured on the generated zoo (benchmarks/design_zoo.py, docs/results.md).
    on fresh photons (`race.py`); the winner is refined.
 4. **Refine.**  CMA-ES in the fine chromosome (degree < `surface.modes` per
    axis), from the winner embedded exactly, with a small step, the higher
-   orders smaller still.
+   orders smaller still; a run that ends early hands its mean to a new one.
 5. **Final race.**  The refined mean and best, the first race's winner and
    the best screened plane race on fresh photons; the winner is the result,
    and its race estimate (photons that did not choose it) is the selection
@@ -54,8 +54,8 @@ COARSE_MODES = 3
 SCREEN_SIZE = 200
 #: Fractions of the evaluation budget: search (coarse), refine (fine).  The races and the
 #: screen take the rest (about 5 % and 200 evaluations).
-SEARCH_SHARE = 0.62
-REFINE_SHARE = 0.30
+SEARCH_SHARE = 0.52
+REFINE_SHARE = 0.40
 #: Start step of a search run from a screened surface, and of the wide (IPOP) runs:
 #: the RMS height change of one step over the window, as fractions of the box height.
 #: (A gene step means little by itself: 9 genes moved by 1 mm move the surface by
@@ -67,17 +67,20 @@ WIDE_STEP = 0.15
 PLANE_STEP = 0.05
 PLANE_POPULATION = 8
 #: Every this-many-th run is a wide run from the best so far with twice the population.
-WIDE_EVERY = 3
+WIDE_EVERY = 4
 #: A run stops when its step (RMS height change) is below this fraction of the height ...
 END_STEP = 0.0005
-#: ... or when its best has not improved for this many generations.
-STALL_GENERATIONS = 12
+#: ... or when its population's median over this many generations is no better than
+#: over the same number before (at the most photons; with fewer, they double first).
+STALL_GENERATIONS = 10
+#: The most of the search budget one coarse run may spend.
+RUN_SHARE = 0.2
 #: Refinement: start step (RMS height change, fraction of the height), the extra
 #: shrink of the higher orders (per Legendre level beyond the coarse chromosome), and
-#: the most refine runs (each from the last one's mean, with half the step).
+#: the most refine runs (each from the last one's mean, afresh), within its budget.
 REFINE_STEP = 0.002
 REFINE_ORDER_SHRINK = 0.5
-REFINE_RUNS = 3
+REFINE_RUNS = 8
 #: Distinct starts: two screened surfaces closer than this (RMS, fraction of the height)
 #: are one start.
 DISTINCT_RMS = 0.05
@@ -311,7 +314,7 @@ class Portfolio:
             self.runs += 1
         self.run_meta = {"label": label, "kind": kind,
                          "photons": self.min_photons if self.phase == "search"
-                         else self.max_photons, "best": -np.inf, "stall": 0,
+                         else self.max_photons, "best": -np.inf, "stall": 0, "medians": [],
                          "start_evaluations": self.evaluations,
                          "best_genes": self.es.mean.tolist()}
 
@@ -344,10 +347,17 @@ class Portfolio:
         i = int(np.argmax(fitness))
         p = max(float(fitness[i]), 1.0 / meta["photons"])
         noise = np.sqrt(p * (1 - p) / meta["photons"])
-        if fitness[i] > meta["best"] + noise:
-            meta["stall"] = 0
-        else:
-            meta["stall"] += 1
+        # progress: the population's median, compared over two windows of generations
+        meta["medians"].append(float(np.median(fitness)))
+        W = STALL_GENERATIONS
+        m = meta["medians"]
+        if len(m) >= 2 * W and np.median(m[-W:]) <= np.median(m[-2 * W:-W]):
+            if meta["photons"] < self.max_photons:
+                # stalled in the noise: look closer before giving up
+                meta["photons"] = min(_photons(2 * meta["photons"], self.batches), self.max_photons)
+                meta["medians"] = []
+            else:
+                meta["stall"] = W
         if fitness[i] > meta["best"]:
             meta["best"] = float(fitness[i])
             meta["best_genes"] = genes[i].tolist()
@@ -359,6 +369,8 @@ class Portfolio:
         chrom = self.fine if fine else self.coarse
         converged = es.sigma * surface_rms(chrom, np.sqrt(np.diag(es.C))) < END_STEP * self.height
         stalled = meta["stall"] >= STALL_GENERATIONS
+        if not fine and self.evaluations - meta["start_evaluations"] > RUN_SHARE * (end - SCREEN_SIZE):
+            stalled = True      # one run may not take the whole search: other starts wait
         out_of_budget = self.evaluations + es.popsize > end
         if converged or stalled or out_of_budget:
             self._end_run(fine, "converged" if converged else "stalled" if stalled else "budget")
@@ -369,11 +381,11 @@ class Portfolio:
         """Keep the run's mean and best as race candidates; log the run.
 
         A refine run that ends before the budget hands its mean to the next
-        one, with half the step.
+        one, which starts afresh (step and covariance) from there.
         """
         meta = self.run_meta
         if self.phase == "refine":
-            self.refine_start, self.refine_step = self.es.mean.copy(), self.refine_step / 2
+            self.refine_start = self.es.mean.copy()
         for genes in (self._lift(self.es.mean), np.asarray(meta["best_genes"])):
             g = genes if fine else self._to_fine(genes)
             self.cand_genes = np.concatenate([self.cand_genes, g[None]])

@@ -173,3 +173,20 @@ def test_run_reports_the_initial_best_on_fresh_photons(tmp_path):
     first = history.read(tmp_path / "out" / "history.csv")[0]["best"]
     assert initial_best(tmp_path / "out") == meta["initial"]["efficiency"]
     assert initial_best(tmp_path / "out") != first      # not the argmax on the photons that chose it
+
+
+def test_pycma_returns_its_distribution_mean_not_its_luckiest_draw():
+    from pipeline.ga.cmaes import CMAES
+    from pipeline.ga.settings import GASettings
+
+    rng = np.random.default_rng(2)
+    opt = CMAES(rng.normal(size=(8, 4)), GASettings(population=8, cma_noise=False), 0.5, 3)
+    for _ in range(6):
+        X = opt.ask()
+        # noisy fitness around a quadratic: the best draw is luck as much as merit
+        f = -np.sum(X**2, axis=1) + rng.normal(0, 0.5, len(X))
+        opt.tell(np.repeat(f[:, None], 10, axis=1))
+    genes, fitness = opt.result()
+    np.testing.assert_array_equal(genes, opt.es.result.xfavorite)
+    assert fitness is None                               # the mean was never traced
+    assert not np.array_equal(genes, opt.best_genes)

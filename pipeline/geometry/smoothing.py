@@ -42,6 +42,10 @@ _BISECTION_STEPS = 40
 _PENALTY_ORDER = 3
 #: Nodes this close (mm) to a clip plane are snapped onto it (exactly coplanar booleans).
 SNAP_MM = 1e-7
+#: An input that is already buildable is fitted through its nodes to within this (mm):
+#: far below any print or mill, and what a resonant design needs (a 0.35 mm rounding
+#: cost one 15 % of its light).
+EXACT_FIT_MM = 0.005
 
 
 class TensorSpline:
@@ -165,12 +169,19 @@ class SmoothingResult:
     clipped_nodes: dict = None      # {"ceiling": fraction at H, "floor": fraction at min z}
     limited_by: str = "departure bounds"   # what set the penalty: the bounds, or max_slope
     max_slope_deg: float | None = None
+    exact: bool = False             # the input was buildable as it is: fitted through its nodes
 
     def summary(self) -> dict:
+        method = ("penalised bicubic B-spline (a knot per node, integral of the squared 3rd "
+                  "derivative penalised along x and along y), largest penalty with RMS and max "
+                  "departure at the nodes within bounds, clipped to [min z, H]")
+        if self.exact:
+            method = ("already buildable (slope and curvature within the limits): the same spline "
+                      f"fitted through the nodes to {EXACT_FIT_MM:g} mm, the nodes on the clip planes "
+                      "left to the planes (the fit may pass beyond them there), clipped to [min z, H]")
         return {
-            "method": ("penalised bicubic B-spline (a knot per node, integral of the squared 3rd "
-                       "derivative penalised along x and along y), largest penalty with RMS and max departure at the nodes within "
-                       "bounds, clipped to [min z, H]"),
+            "method": method,
+            "exact": self.exact,
             "tolerance_mm": self.tolerance,
             "tolerance_is": "RMS of the departure at the grid nodes",
             "max_allowed_mm": self.max_allowed,
@@ -331,9 +342,185 @@ def _wall_slopes(make, best, hf, z, max_slope_deg: float, floors: tuple):
     return surf, res, lift["max"]
 
 
+def is_buildable(hf: Heightfield, z_hi: float, max_slope_deg: float | None,
+                 min_radius: float | None) -> bool:
+    """True when the grid is within the slope and curvature limits as it is (nothing to smooth).
+
+    The optimiser's own surfaces are (`pipeline.ga.fabrication`); the GA's rough
+    ones are not.  Nodes on the clip planes (its lowest height, the box top)
+    are cut by planes, so they do not count as curvature.
+    """
+    from pipeline.geometry.limits import max_curvature, max_slope
+
+    if max_slope_deg is None or min_radius is None or min_radius <= 0:
+        return False
+    z = np.asarray(hf.z, np.float64)
+    slope = float(max_slope(z, hf.x, hf.y)[0])
+    if slope > 1.05 * np.tan(np.radians(max_slope_deg)):
+        return False
+    return float(max_curvature(z, hf.x, hf.y, float(z.min()), z_hi)[0]) <= 1.0 / min_radius
+
+
+def _separable_maker(hf: Heightfield, z: np.ndarray, z_lo: float, z_hi: float, floors: tuple):
+    """make(lam, raise_floors, wall_lift) -> (SmoothSurface, residuals at the nodes): the tensor fit."""
+    ax = _axis_smoother(np.asarray(hf.x, np.float64))
+    ay = _axis_smoother(np.asarray(hf.y, np.float64))
+
+    def operator(a, lam: float) -> np.ndarray:
+        # least squares on [B; sqrt(lam) L] (stable where B^T B + lam P is not), plus a
+        # tiny ridge: n + 2 coefficients for n nodes, so lam -> 0 stays well posed
+        B, L = a[2], a[3]
+        n = B.shape[1]
+        M = np.vstack([B, np.sqrt(lam) * L, 1e-6 * np.eye(n)])
+        return np.linalg.pinv(M)[:, :B.shape[0]]
+
+    def make(lam: float, raise_floors: bool = False, wall_lift=None):
+        Ax, Ay = operator(ax, lam), operator(ay, lam)
+        coef = Ax @ z.T @ Ay.T                                            # (ncx, ncy)
+        if wall_lift is not None:
+            coef = wall_lift(coef)
+        if raise_floors:
+            coef = _raise_to_floors(coef, ax[0], ay[0], floors, hf)
+        spline = TensorSpline(ax[0], ay[0], coef, ax[1], ay[1])
+        surf = SmoothSurface(spline, z_lo, float(z_hi), tuple(floors), float(lam))
+        res = surf.grid(hf.x, hf.y) - z
+        return surf, res
+
+    return make
+
+
+def _largest_penalty(make, ok):
+    """The fit with the largest penalty (bisection on log lambda) whose residuals pass `ok`.
+
+    The least-penalised fit when none passes (and a warning).
+    """
+    lo, hi = _LOG_LAM_LO, _LOG_LAM_HI
+    best, best_res = make(float(np.exp(lo)))
+    if not ok(best_res):
+        log.warning("the least-smoothed fit departs %.3g mm rms / %.3g mm max",
+                    np.sqrt(np.mean(best_res**2)), np.abs(best_res).max())
+    top, top_res = make(float(np.exp(hi)))
+    if ok(top_res):
+        return top, top_res
+    for _ in range(_BISECTION_STEPS):
+        mid = 0.5 * (lo + hi)
+        surf, res = make(float(np.exp(mid)))
+        if ok(res):
+            best, best_res, lo = surf, res, mid
+        else:
+            hi = mid
+        if hi - lo < _LOG_LAM_RESOLUTION:
+            break
+    return best, best_res
+
+
+def plateau(on_plane: np.ndarray) -> np.ndarray:
+    """Nodes of a ``(ny, nx)`` mask with a grid neighbour also in it (a clipped plateau).
+
+    An isolated node on a clip plane is just the surface's lowest (highest)
+    point, such as each corner of a paraboloid: it is fitted like any other.
+    """
+    m = np.asarray(on_plane, dtype=bool)
+    nb = np.zeros_like(m)
+    nb[1:, :] |= m[:-1, :]
+    nb[:-1, :] |= m[1:, :]
+    nb[:, 1:] |= m[:, :-1]
+    nb[:, :-1] |= m[:, 1:]
+    return m & nb
+
+
+
+def _exact_fit(hf: Heightfield, z: np.ndarray, z_lo: float, z_hi: float, floors: tuple, make):
+    """Fit an already buildable surface through its nodes: (SmoothSurface, residuals) or None.
+
+    Without plateaus on the clip planes, the tensor fit with the largest
+    penalty that keeps every node within EXACT_FIT_MM.  With them,
+    `_censored_fit`.
+    """
+    top = plateau(z >= z_hi - 1e-9)
+    bottom = plateau(z <= z_lo + 1e-9)
+    if top.any() or bottom.any():
+        return _censored_fit(hf, z, z_lo, z_hi, floors, top, bottom)
+
+    def within(res) -> bool:
+        return np.abs(res).max() <= EXACT_FIT_MM
+
+    surf, res = _largest_penalty(lambda lam: make(lam, raise_floors=bool(floors)), within)
+    return (surf, res) if within(res) else None
+
+
+def _censored_fit(hf: Heightfield, z: np.ndarray, z_lo: float, z_hi: float, floors: tuple,
+                  top: np.ndarray, bottom: np.ndarray):
+    """The smoothest spline through the free nodes within EXACT_FIT_MM, clip-plane nodes censored.
+
+    A plateau node (`top` / `bottom`, ``(ny, nx)`` masks) at the box top (or
+    the lowest height) only asks the spline to be at or above (below) that
+    plane there: the plane cuts the part, so the
+    spline may run beyond it.  Such nodes get no weight unless the fit would
+    break that; then they join the fit (a few passes of an active set).
+    The penalty is the largest (bisection on log lambda) that keeps every
+    free node within EXACT_FIT_MM.  Returns (SmoothSurface, residuals) or
+    None if even the least penalty misses (the caller then smooths).
+    """
+    import scipy.sparse as sp
+    from scipy.sparse.linalg import spsolve
+
+    ax = _axis_smoother(np.asarray(hf.x, np.float64))
+    ay = _axis_smoother(np.asarray(hf.y, np.float64))
+    Bx, Lx = sp.csr_matrix(ax[2]), sp.csr_matrix(ax[3])
+    By, Ly = sp.csr_matrix(ay[2]), sp.csr_matrix(ay[3])
+    ncx, ncy = Bx.shape[1], By.shape[1]
+    B = sp.kron(Bx, By, format="csr")                     # rows: ix * ny + iy (z.T raveled)
+    P = (sp.kron(Lx.T @ Lx, sp.identity(ncy)) + sp.kron(sp.identity(ncx), Ly.T @ Ly)).tocsr()
+    ridge = 1e-10 * sp.identity(ncx * ncy, format="csr")
+    target = z.T.ravel()
+    top, bottom = top.T.ravel(), bottom.T.ravel()          # the plateaus, in the fit's node order
+    censored = top | bottom
+
+    def fit(lam: float, weight: np.ndarray):
+        W = sp.diags(weight)
+        A = (B.T @ W @ B + lam * P + ridge).tocsc()
+        coef = spsolve(A, B.T @ (weight * target)).reshape(ncx, ncy)
+        return coef, B @ coef.ravel()
+
+    def attempt(lam: float):
+        weight = (~censored).astype(np.float64)
+        for _ in range(8):
+            coef, s = fit(lam, weight)
+            broken = (top & (s < z_hi - EXACT_FIT_MM)) | (bottom & (s > z_lo + EXACT_FIT_MM))
+            broken &= weight == 0
+            if not broken.any():
+                break
+            weight[broken] = 1.0
+        free = weight > 0
+        ok = not free.any() or np.abs(s - target)[free].max() <= EXACT_FIT_MM
+        return ok, coef
+
+    lo, hi = _LOG_LAM_LO, _LOG_LAM_HI
+    ok, coef = attempt(float(np.exp(lo)))
+    if not ok:
+        return None
+    best_lam = float(np.exp(lo))
+    for _ in range(_BISECTION_STEPS):
+        mid = 0.5 * (lo + hi)
+        good, c = attempt(float(np.exp(mid)))
+        if good:
+            coef, best_lam, lo = c, float(np.exp(mid)), mid
+        else:
+            hi = mid
+        if hi - lo < 4 * _LOG_LAM_RESOLUTION:
+            break
+    if floors:
+        coef = _raise_to_floors(coef, ax[0], ay[0], floors, hf)
+    spline = TensorSpline(ax[0], ay[0], coef, ax[1], ay[1])
+    surf = SmoothSurface(spline, z_lo, float(z_hi), tuple(floors), best_lam)
+    return surf, surf.grid(hf.x, hf.y) - z
+
+
 def smooth_heightfield(hf: Heightfield, tolerance: float, z_hi: float,
                        floors: tuple = (), max_departure: float | None = None,
-                       max_slope_deg: float | None = None) -> SmoothingResult:
+                       max_slope_deg: float | None = None,
+                       min_radius: float | None = None) -> SmoothingResult:
     """Fit the smoothest P-spline whose node departures meet both bounds.
 
     Parameters
@@ -353,55 +540,33 @@ def smooth_heightfield(hf: Heightfield, tolerance: float, z_hi: float,
         over the departure bounds: where they allow only a steeper fit, the
         penalty grows until the slope is met, and the departures (then beyond
         their bounds) are reported as they are, with ``limited_by``.
+    min_radius : float or None, mm
+        With `max_slope_deg`: an input already within both limits (the
+        optimiser's surfaces) is not smoothed but fitted through its nodes
+        (`_censored_fit`), since smoothing it could only move it off its
+        optimum.
     """
     z = np.asarray(hf.z, np.float64)
     max_departure = float(tolerance if max_departure is None else max_departure)
     z_lo = float(z.min())
-    ax = _axis_smoother(np.asarray(hf.x, np.float64))
-    ay = _axis_smoother(np.asarray(hf.y, np.float64))
-
-    def operator(a, lam: float) -> np.ndarray:
-        # least squares on [B; sqrt(lam) L] (stable where B^T B + lam P is not), plus a
-        # tiny ridge: n + 2 coefficients for n nodes, so lam -> 0 stays well posed
-        B, L = a[2], a[3]
-        n = B.shape[1]
-        M = np.vstack([B, np.sqrt(lam) * L, 1e-6 * np.eye(n)])
-        return np.linalg.pinv(M)[:, :B.shape[0]]
-
-    def make(lam: float, raise_floors: bool = False, wall_lift=None):
-        # tiny ridge: n + 2 coefficients for n nodes, so lam -> 0 stays well posed
-        Ax, Ay = operator(ax, lam), operator(ay, lam)
-        coef = Ax @ z.T @ Ay.T                                            # (ncx, ncy)
-        if wall_lift is not None:
-            coef = wall_lift(coef)
-        if raise_floors:
-            coef = _raise_to_floors(coef, ax[0], ay[0], floors, hf)
-        spline = TensorSpline(ax[0], ay[0], coef, ax[1], ay[1])
-        surf = SmoothSurface(spline, z_lo, float(z_hi), tuple(floors), float(lam))
-        res = surf.grid(hf.x, hf.y) - z
-        return surf, res
+    clipped = {"ceiling": float(np.mean(z >= z_hi - 1e-9)), "floor": float(np.mean(z <= z_lo + 1e-9))}
+    make = _separable_maker(hf, z, z_lo, z_hi, floors)
+    if is_buildable(hf, z_hi, max_slope_deg, min_radius):
+        exact = _exact_fit(hf, z, z_lo, z_hi, floors, make)
+        if exact is not None:
+            surf, res = exact
+            dep = np.abs(res)
+            j, i = np.unravel_index(int(np.argmax(dep)), dep.shape)
+            return SmoothingResult(
+                surf, float(dep.max()), float(np.sqrt(np.mean(res**2))), float(tolerance), max_departure,
+                float(np.mean(dep > tolerance)),
+                (float(hf.x[i]), float(hf.y[j]), float(z[j, i]), float(z[j, i] + res[j, i])), clipped,
+                "already buildable: fitted through the nodes", max_slope_deg, exact=True)
 
     def ok(res) -> bool:
         return np.sqrt(np.mean(res**2)) <= tolerance and np.abs(res).max() <= max_departure
 
-    lo, hi = _LOG_LAM_LO, _LOG_LAM_HI
-    best, best_res = make(float(np.exp(lo)))
-    if not ok(best_res):
-        log.warning("the least-smoothed fit departs %.3g mm rms / %.3g mm max (bounds %.3g / %.3g mm)",
-                    np.sqrt(np.mean(best_res**2)), np.abs(best_res).max(), tolerance, max_departure)
-    top, top_res = make(float(np.exp(hi)))
-    if ok(top_res):
-        best, best_res = top, top_res
-    else:
-        for _ in range(_BISECTION_STEPS):
-            mid = 0.5 * (lo + hi)
-            surf, res = make(float(np.exp(mid)))
-            if ok(res):
-                best, best_res, lo = surf, res, mid
-            else:
-                hi = mid
-            if hi - lo < _LOG_LAM_RESOLUTION:
-                break
+    best, best_res = _largest_penalty(make, ok)
     limited_by = "departure bounds"
     if max_slope_deg is not None:
         best, best_res, raised = _wall_slopes(make, best, hf, z, max_slope_deg, floors)
@@ -411,7 +576,6 @@ def smooth_heightfield(hf: Heightfield, tolerance: float, z_hi: float,
         best, best_res = make(best.smoothing_factor, raise_floors=True)
     dep = np.abs(best_res)
     j, i = np.unravel_index(int(np.argmax(dep)), dep.shape)
-    clipped = {"ceiling": float(np.mean(z >= z_hi - 1e-9)), "floor": float(np.mean(z <= z_lo + 1e-9))}
     return SmoothingResult(
         best, float(dep.max()), float(np.sqrt(np.mean(best_res**2))), float(tolerance), max_departure,
         float(np.mean(dep > tolerance)),

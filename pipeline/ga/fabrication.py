@@ -37,20 +37,35 @@ import numpy as np
 from pipeline.ga.sensors import design_sensors
 from pipeline.geometry.limits import max_curvature, max_slope
 
-#: Width (mm) of the smooth maximum between a candidate and a sensor skirt, and of
-#: the rounding of the skirt's own edges: a radius of curvature of a few mm, which
-#: the geometry stage's spline (a knot per grid node) follows.
+#: Width (mm) of the rounding of a skirt's own edges, and the widest blend between a
+#: candidate and a skirt: a radius of curvature of a few mm, which the geometry
+#: stage's spline (a knot per grid node) follows.
 BLEND_MM = 3.0
 #: Slope allowance over the limit, so a surface lying on a skirt (built at the
 #: limit) is buildable.
 SLOPE_ALLOWANCE = 1.05
 
 
-def soft_max(a: np.ndarray, b: np.ndarray, width: float) -> np.ndarray:
-    """A smooth maximum of `a` and `b`: >= both, twice differentiable, exactly the larger
-    where they differ by `width` or more (the cubic polynomial blend)."""
-    h = np.maximum(width - np.abs(a - b), 0.0) / width
+def soft_max(a: np.ndarray, b: np.ndarray, width) -> np.ndarray:
+    """A smooth maximum of `a` and `b`: >= both, exactly the larger where they differ by
+    `width` (a number or an array; 0: the plain maximum) or more (the cubic blend)."""
+    width = np.asarray(width, dtype=np.float64)
+    safe = np.where(width > 0, width, 1.0)
+    h = np.where(width > 0, np.maximum(width - np.abs(a - b), 0.0) / safe, 0.0)
     return np.maximum(a, b) + h**3 * width / 6.0
+
+
+def blend_width(a: np.ndarray, b: np.ndarray, x: np.ndarray, y: np.ndarray, radius: float) -> np.ndarray:
+    """Per node, the blend of `a` and `b` whose curvature stays within 1/`radius`.
+
+    The cubic blend of two surfaces meeting with a slope jump s over a width w
+    curves by about s^2 / w: so w = radius * s^2 (at most BLEND_MM), 0 where
+    they meet at the same slope.
+    """
+    gax, gay = np.gradient(a, x, y, axis=(-1, -2))
+    gbx, gby = np.gradient(b, x, y, axis=(-1, -2))
+    jump2 = (gax - gbx) ** 2 + (gay - gby) ** 2
+    return np.minimum(max(radius, 1.0) * jump2, BLEND_MM)
 
 
 def soft_plus(t: np.ndarray, width: float) -> np.ndarray:
@@ -108,7 +123,7 @@ class FabricationLimits:
         """Heights ``(..., ny, nx)``: the smooth maximum with each skirt, clipped to [floor, height]."""
         z = np.asarray(z, dtype=np.float64)
         for skirt in self.skirts:
-            z = soft_max(z, skirt, BLEND_MM)
+            z = soft_max(z, skirt, blend_width(z, skirt, self.x, self.y, self.min_radius))
         return np.clip(z, self.floor, self.height)
 
     def violation(self, z: np.ndarray) -> np.ndarray:
@@ -132,7 +147,7 @@ def sensor_skirts(design, x: np.ndarray, y: np.ndarray, clearance: float, slope:
 
     The sensor's top edge over the zone `clearance` wide around the sensor
     along its wall and `clearance` deep into the box, falling away from the
-    zone at the slope limit `slope` (tan), its edges rounded over `BLEND_MM`.
+    zone at the slope limit `slope` (tan), its edge rounded over `BLEND_MM`.
     """
     box = design.box
     X, Y = np.meshgrid(np.asarray(x, np.float64), np.asarray(y, np.float64))
@@ -150,11 +165,9 @@ def sensor_skirts(design, x: np.ndarray, y: np.ndarray, clearance: float, slope:
             along = X
         zone_along = np.abs(along - cu) - (su / 2.0 + clearance)
         zone_wall = depth_in - clearance
-        dist = np.hypot(soft_plus(zone_along, BLEND_MM), soft_plus(zone_wall, BLEND_MM))
-        # soft_plus is BLEND_MM / 6 at 0: the skirt is flat (at the top edge) over the zone,
-        # and falls at the slope limit from its rounded edge on
-        skirt = top - slope * soft_plus(dist - np.hypot(BLEND_MM / 6, BLEND_MM / 6), BLEND_MM)
-        zone = (zone_along <= 0) & (zone_wall <= 0)
-        lift = float(np.max(top - skirt[zone])) if zone.any() else 0.0
-        skirts.append(skirt + max(lift, 0.0))
+        # distance to the zone (0 inside); soft_plus(dist - BLEND_MM) is 0 up to the zone's
+        # edge and grows as dist^3 past it: the skirt is exactly the top edge over the
+        # zone and falls away from it smoothly, at the slope limit from BLEND_MM out
+        dist = np.hypot(np.maximum(zone_along, 0.0), np.maximum(zone_wall, 0.0))
+        skirts.append(top - slope * soft_plus(dist - BLEND_MM, BLEND_MM))
     return np.array(skirts, dtype=np.float64).reshape(-1, *X.shape)

@@ -116,14 +116,15 @@ class LegendreChromosome:
         K >= 1: polynomial degrees ``0 .. K-1`` along each axis, ``K^2`` genes.
     """
 
-    def __init__(self, nx: int, ny: int, modes: int):
+    def __init__(self, nx: int, ny: int, modes: int, total: bool = False):
         from numpy.polynomial import legendre
 
         self.nx, self.ny, self.modes = int(nx), int(ny), int(modes)
         if self.modes < 1:
             raise ValueError(f"expected modes >= 1 for the Legendre basis, got {modes}")
         K = self.modes
-        idx = sorted(((i, j) for i in range(K) for j in range(K)),
+        # total: degrees i + j < K only (a quadratic has 6 terms, not the tensor's 9)
+        idx = sorted(((i, j) for i in range(K) for j in range(K) if not total or i + j < K),
                      key=lambda ij: (max(ij), sum(ij), ij[1], ij[0]))
         self.degrees = np.array(idx, dtype=np.intp)          # (G, 2): (degree in x, degree in y)
         px = legendre.legvander(np.linspace(-1.0, 1.0, self.nx), K - 1)   # (nx, K)

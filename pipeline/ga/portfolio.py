@@ -48,8 +48,10 @@ from pipeline.ga.fabrication import FabricationLimits
 from pipeline.ga.families import random_quadratics, starting_surfaces
 from pipeline.ga.race import Race
 
-#: Legendre terms per axis of the coarse chromosome: degree <= 2 (planes, wedges, quadrics).
+#: Legendre terms per axis of the coarse chromosome: degree <= 2 (planes, wedges, quadrics),
+#: total degree (6 genes: every quadric) rather than per axis (the tensor's 9).
 COARSE_MODES = 3
+COARSE_TOTAL = True
 #: Surfaces screened: the families, topped up with random quadratics to this many.
 SCREEN_SIZE = 200
 #: Fractions of the evaluation budget: search (coarse), refine (fine).  The races and the
@@ -66,7 +68,8 @@ WIDE_STEP = 0.15
 #: (fraction of the height) and population.
 PLANE_STEP = 0.05
 PLANE_POPULATION = 8
-#: Every this-many-th run is a wide run from the best so far with twice the population.
+#: Every this-many-th run is a wide run from the best so far with twice the population
+#: (doubling every second wide run), its step alternating WIDE_STEP and a third of it.
 WIDE_EVERY = 4
 #: A run stops when its step (RMS height change) is below this fraction of the height ...
 END_STEP = 0.0005
@@ -86,9 +89,9 @@ REFINE_RUNS = 8
 DISTINCT_RMS = 0.05
 #: The best distinct screened surfaces that race beside the search results.
 SCREENED_IN_RACE = 3
-#: The final race keeps the best plane unless its leader beats it by this many paired
-#: standard errors (one-sided p < 0.025).
-PLANE_Z = 2.0
+#: The final race keeps the best plane unless its leader beats it at this one-sided
+#: level, corrected for the number of challengers (Bonferroni: with 7 of them, z > 2.7).
+PLANE_ALPHA = 0.025
 #: Race photons in the first round, as a multiple of `photons`; rounds double it.
 RACE_PHOTONS = 2
 RACE_ROUNDS = 4
@@ -138,7 +141,7 @@ class Portfolio:
         ga, surface = design.ga, design.surface
         self.limits = FabricationLimits.from_design(design, x, y)
         self.height = float(design.box.height)
-        self.coarse = LegendreChromosome(len(x), len(y), COARSE_MODES)
+        self.coarse = LegendreChromosome(len(x), len(y), COARSE_MODES, total=COARSE_TOTAL)
         self._coarse_rms = surface_rms(self.coarse)
         fine_modes = max(surface.resolved("portfolio")[1], COARSE_MODES)
         self.fine = LegendreChromosome(len(x), len(y), fine_modes)
@@ -304,9 +307,11 @@ class Portfolio:
             wide = self.runs % WIDE_EVERY == WIDE_EVERY - 1 or not self.starts
             if wide:
                 start = self.fine.project_to(self.best_genes, self.coarse)
-                pop = 2 * (4 + int(3 * np.log(self.coarse.size))) * (1 + self.runs // (2 * WIDE_EVERY))
-                self.es = CMASearch(start, WIDE_STEP * H / self._coarse_rms, popsize=pop)
-                label = f"wide from the best, population {pop}"
+                k = self.runs // WIDE_EVERY                    # wide runs so far
+                pop = 2 * (4 + int(3 * np.log(self.coarse.size))) * (1 + k // 2)
+                step = WIDE_STEP if k % 2 == 0 else WIDE_STEP / 3    # far, then nearer
+                self.es = CMASearch(start, step * H / self._coarse_rms, popsize=pop)
+                label = f"wide from the best, step {step:.3g} H, population {pop}"
             else:
                 i = self.starts.pop(0)
                 self.es = CMASearch(self.screen_genes[i], START_STEP * H / self._coarse_rms)
@@ -438,7 +443,11 @@ class Portfolio:
     def _finish_race(self) -> None:
         lead = self.race.leader()
         if self.phase == "final":
-            lead = self.race.leader_over(len(self.cand_genes) - 1, PLANE_Z)   # the plane is last
+            # the plane is last; the leader is the best of n - 1 challengers: Bonferroni
+            from scipy.stats import norm
+
+            z = float(norm.isf(PLANE_ALPHA / max(len(self.cand_genes) - 1, 1)))
+            lead = self.race.leader_over(len(self.cand_genes) - 1, z)
         est = self.race.estimates()
         self.log.append({"phase": self.phase, "run": "race", "winner": self.cand_labels[lead],
                          "estimates": {lab: (None if np.isnan(e) else float(e))

@@ -10,7 +10,14 @@ Both engines use every core (numba prange; Embree queries split over threads).
 Each number is the best of `--repeat` runs after a warm-up (compilation and
 Embree scene build are excluded; the scene build is timed separately).
 
+`--designs` instead times the kernel alone on the committed designs
+(designs/NAME.toml with its reference surface designs/NAME/surface.npz): the
+paper's three experiments, the speed the optimiser sees.  It uses only the
+public tracing API, so the same script measures an older checkout
+(``PYTHONPATH=OLD python benchmarks/trace_throughput.py --designs``).
+
     python benchmarks/trace_throughput.py [--kernel-photons N] [--mesh-photons N]
+    python benchmarks/trace_throughput.py --designs [--kernel-photons N] [--repeat R]
 """
 
 from __future__ import annotations
@@ -26,11 +33,7 @@ import numba
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 
-from helpers import antenna_scene, arapuca_scene, paraboloid, random_smooth  # noqa: E402
-
 from pipeline.trace.kernel import trace_heightfield  # noqa: E402
-from pipeline.trace.mesh import MeshScene, trace_mesh  # noqa: E402
-from pipeline.trace.surface_mesh import heightfield_triangles  # noqa: E402
 
 
 def best_of(fn, repeat):
@@ -48,7 +51,15 @@ def main() -> None:
     ap.add_argument("--mesh-photons", type=int, default=100_000)
     ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--seed", type=int, default=1)
+    ap.add_argument("--designs", action="store_true",
+                    help="time the kernel on the committed designs' reference surfaces instead")
     args = ap.parse_args()
+    if args.designs:
+        return committed_designs(args)
+    from helpers import antenna_scene, arapuca_scene, paraboloid, random_smooth
+
+    from pipeline.trace.mesh import MeshScene, trace_mesh
+    from pipeline.trace.surface_mesh import heightfield_triangles
 
     scenes = {
         "isotropic": (arapuca_scene("isotropic", "x0"), random_smooth(3, n=64)),
@@ -75,6 +86,31 @@ def main() -> None:
               f"segments/s {(k.segments / k.seconds) / (m.segments / m.seconds):.1f}x; "
               f"Embree scene build {build * 1e3:.1f} ms; "
               f"segments per photon {k.segments / k.photons:.1f}")
+
+
+def committed_designs(args) -> None:
+    """The kernel on each committed design's reference surface: photons/s and segments/s."""
+    from pipeline.design import load_design
+    from pipeline.surface_io import load_surface
+    from pipeline.trace.scene import Scene
+
+    root = Path(__file__).resolve().parents[1] / "designs"
+    print(f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cpus, "
+          f"numba threads {numba.get_num_threads()}, python {platform.python_version()}, "
+          f"load {os.getloadavg()[0]:.2f}")
+    print(f"{'design':18s} {'photons':>9s} {'seconds':>8s} {'photons/s':>12s} {'segments/s':>12s} "
+          f"{'efficiency':>18s}")
+    for path in sorted(root.glob("*.toml")):
+        ref = path.with_suffix("") / "surface.npz"
+        if not ref.is_file():
+            continue
+        design = load_design(path)
+        hf = load_surface(ref, design.box.width, design.box.depth, design.box.height)
+        scene = Scene.from_design(design)
+        trace_heightfield(scene, hf, 1000, args.seed)  # compile / warm
+        k = best_of(lambda: trace_heightfield(scene, hf, args.kernel_photons, args.seed), args.repeat)
+        print(f"{design.name:18s} {k.photons:9d} {k.seconds:8.3f} {k.photons / k.seconds:12.4g} "
+              f"{k.segments / k.seconds:12.4g} {k.efficiency:8.4f} +- {k.stderr:.4f}")
 
 
 if __name__ == "__main__":

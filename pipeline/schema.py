@@ -5,9 +5,12 @@ Each stage declares its section as a frozen dataclass whose fields use
 dataclass, refusing unknown keys (typos), wrong types and out-of-range values
 with a `DesignError` naming the file and the dotted key.
 
-Supported field types: ``float``, ``int``, ``bool``, ``str``, and
-``tuple[float, ...]`` / ``tuple[int, ...]`` (TOML arrays).  A check is a
-callable returning None when the value is fine, or the problem as text.
+Supported field types: ``float``, ``int``, ``bool``, ``str``,
+``tuple[float, ...]`` / ``tuple[int, ...]`` (TOML arrays) and
+``tuple[tuple[float, ...], ...]`` (a TOML array of arrays: a table of rows).
+Floats must be finite unless the field is declared with ``allow_inf=True``
+(TOML spells infinity ``inf``).  A check is a callable returning None when
+the value is fine, or the problem as text.
 """
 
 from __future__ import annotations
@@ -23,9 +26,14 @@ Check = Callable[[Any], "str | None"]
 REQUIRED = dataclasses.MISSING
 
 
-def setting(default: Any = REQUIRED, check: Check | None = None, doc: str = "") -> Any:
-    """A dataclass field with a validity check and a one-line doc."""
-    meta = {"check": check, "doc": doc}
+def setting(default: Any = REQUIRED, check: Check | None = None, doc: str = "",
+            allow_inf: bool = False) -> Any:
+    """A dataclass field with a validity check and a one-line doc.
+
+    ``allow_inf``: a float field that may be ``inf`` (e.g. an attenuation
+    length: infinite means no absorption).
+    """
+    meta = {"check": check, "doc": doc, "allow_inf": allow_inf}
     if default is REQUIRED:
         return dataclasses.field(metadata=meta)
     return dataclasses.field(default=default, metadata=meta)
@@ -90,23 +98,25 @@ def _type_name(t) -> str:
     origin = typing.get_origin(t)
     if origin is tuple:
         inner = typing.get_args(t)[0]
+        if typing.get_origin(inner) is tuple:
+            return f"a list of lists of {_type_name(typing.get_args(inner)[0])}s"
         return f"a list of {_type_name(inner)}s"
     return {float: "number", int: "integer", bool: "true/false", str: "string"}.get(t, str(t))
 
 
-def _coerce(value: Any, t) -> Any:
+def _coerce(value: Any, t, allow_inf: bool = False) -> Any:
     """Return value converted to type t, or raise TypeError."""
     origin = typing.get_origin(t)
     if origin is tuple:
         if not isinstance(value, list):
             raise TypeError
         inner = typing.get_args(t)[0]
-        return tuple(_coerce(v, inner) for v in value)
+        return tuple(_coerce(v, inner, allow_inf) for v in value)
     if t is float:
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             raise TypeError
         value = float(value)
-        if not math.isfinite(value):
+        if math.isnan(value) or (math.isinf(value) and not allow_inf):
             raise TypeError
         return value
     if t is int:
@@ -155,7 +165,7 @@ def parse_section(table: Any, cls: type, source: str, prefix: str):
             continue
         t = hints[name]
         try:
-            value = _coerce(table[name], t)
+            value = _coerce(table[name], t, f.metadata.get("allow_inf", False))
         except TypeError:
             raise DesignError(source, key, f"must be {_type_name(t)}, got {table[name]!r}") from None
         check = f.metadata.get("check")

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from pipeline.surface_io import Heightfield
-from pipeline.trace.scene import Scene
+from pipeline.trace.scene import Scene, SceneSensor
 
 #: The paraboloid antenna of the foundation issue: a 100 x 100 mm window, a
 #: 6 x 6 mm sensor at its centre, z = f - r^2 / (4 f) with f = 40 mm (the
@@ -15,7 +15,7 @@ ANTENNA_F = 40.0
 
 
 def antenna_scene(source: str = "parallel") -> Scene:
-    return Scene(100.0, 100.0, 40.0, "window", (47.0, 53.0, 47.0, 53.0), source)
+    return Scene(100.0, 100.0, 40.0, (SceneSensor("window", (47.0, 53.0, 47.0, 53.0)),), source)
 
 
 def paraboloid(n: int = 128, f: float = ANTENNA_F, width: float = 100.0) -> Heightfield:
@@ -30,7 +30,7 @@ def arapuca_scene(source: str = "isotropic", face: str = "x0") -> Scene:
         rect = (47.0, 53.0, 37.0, 43.0)
     else:
         rect = (37.0, 43.0, 4.5, 10.5)   # x0: (y, z) centred at (40, 7.5)
-    return Scene(100.0, 80.0, 15.0, face, rect, source)
+    return Scene(100.0, 80.0, 15.0, (SceneSensor(face, rect),), source)
 
 
 def random_smooth(seed: int, n: int = 64, width: float = 100.0, depth: float = 80.0,

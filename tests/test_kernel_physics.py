@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import numba
 import numpy as np
 import pytest
@@ -65,7 +67,8 @@ def test_survival_applies_per_surface_kind():
 def test_sensor_efficiency_scales_detection():
     scene = antenna_scene("parallel")
     full = trace_heightfield(scene, paraboloid(64), 40_000, seed=2)
-    half = trace_heightfield(scene.replace(sensor_efficiency=0.5), paraboloid(64), 40_000, seed=2)
+    half_sensor = dataclasses.replace(scene.sensors[0], efficiency=0.5)
+    half = trace_heightfield(scene.replace(sensors=(half_sensor,)), paraboloid(64), 40_000, seed=2)
     p = 0.5 * full.efficiency
     assert abs(half.efficiency - p) < 4 * np.sqrt(p * (1 - p) / half.photons)
     assert half.absorbed == full.detected - half.detected
@@ -73,7 +76,7 @@ def test_sensor_efficiency_scales_detection():
 
 def _directions(source, n=200_000):
     scene = arapuca_scene(source)
-    return sample_photons(scene.params, np.uint64(stream_key(9)), 0, n)
+    return sample_photons(scene.params, np.uint64(stream_key(9)), 0, n)[:2]
 
 
 def test_isotropic_sampler_is_uniform_in_solid_angle():
@@ -95,7 +98,7 @@ def test_lambertian_sampler_is_cosine_weighted():
 
 def test_start_points_are_uniform_on_the_window_outside_a_window_sensor():
     scene = arapuca_scene("parallel", "window")
-    o, d = sample_photons(scene.params, np.uint64(stream_key(4)), 0, 200_000)
+    o, d, _ = sample_photons(scene.params, np.uint64(stream_key(4)), 0, 200_000)
     u0, u1, v0, v1 = scene.rect
     inside = (o[:, 0] >= u0) & (o[:, 0] <= u1) & (o[:, 1] >= v0) & (o[:, 1] <= v1)
     assert not inside.any()

@@ -33,16 +33,16 @@ from pipeline.surface_io import Heightfield
 from pipeline.trace.grid import (
     BLOCK_CELLS, block_bounds, grid_arrays, heightfield_planes, prepare,
 )
-from pipeline.trace.result import TraceResult, outcome_counts
-from pipeline.trace.scene import (
-    P_DEPTH, P_FACE, P_HEIGHT, P_MAXREF, P_R_REFLECTOR, P_R_WALLS, P_R_WINDOW, P_SOURCE,
-    P_SENSOR_EFF, P_U0, P_U1, P_V0, P_V1, P_WIDTH, REFLECTOR, WINDOW, X0, X1, Y0, Y1,
-    Scene,
+from pipeline.trace.batches import batch_ranges
+from pipeline.trace.interaction import (
+    ALIVE, DETECTED, ESCAPED_GAP, interact, plane_normal, region_planes, sensor_at,
 )
-from pipeline.trace.sources import DRAW_SENSOR, DRAW_SURVIVAL, start_photon, stream_key, uniform
-
-# Per-photon outcome codes.
-OUT_DETECTED, OUT_ABSORBED, OUT_LIMIT, OUT_ESCAPED = 0, 1, 2, 3
+from pipeline.trace.result import TraceResult, Tally
+from pipeline.trace.scene import (
+    GUIDE_BOTTOM, GUIDE_TOP, HIGH, LOW, P_DEPTH, P_G_BOTTOM, P_G_TOP, P_GUIDE, P_WIDTH,
+    REFLECTOR, WINDOW, X0, X1, Y0, Y1, Scene,
+)
+from pipeline.trace.sources import start_photon, stream_key
 
 #: A hit closer than this (mm along the unit ray) is the surface the photon
 #: starts on, not a new hit.
@@ -50,37 +50,31 @@ T_MIN = 1e-9
 #: Slack (mm) on the cell t-range and on the heightfield's z-slab, so that a
 #: ray grazing a cell boundary still finds its triangle.
 T_SLACK = 1e-9
-#: How far above the wall height a wall hit still counts as inside the box.
-WALL_TOP_SLACK = 1e-6
 INF = np.inf
 
 
 @njit(cache=True, inline="always")
-def _nearest_plane(width, depth, ox, oy, oz, dx, dy, dz):
-    """Nearest of the window and the four walls along the ray: (t, surface id).
+def _nearest_plane(width, depth, ox, oy, oz, dx, dy, dz, z_below, s_below, z_above, s_above):
+    """Nearest analytic plane along the ray: the walls and the horizontal planes
+    bounding the photon's region (window, guide faces): (t, surface id).
 
     Selects rather than branches: the signs of a photon's direction are
     random, and mispredicted branches cost more than the arithmetic.
     """
-    tz = -oz / dz if dz < 0.0 else INF
+    if dz < 0.0:
+        tz, sz = (z_below - oz) / dz, s_below
+    elif dz > 0.0 and s_above >= 0:
+        tz, sz = (z_above - oz) / dz, s_above
+    else:
+        tz, sz = INF, -1
     tx = ((width if dx > 0.0 else 0.0) - ox) / dx if dx != 0.0 else INF
     ty = ((depth if dy > 0.0 else 0.0) - oy) / dy if dy != 0.0 else INF
     sx = X1 if dx > 0.0 else X0
     sy = Y1 if dy > 0.0 else Y0
-    t, s = (tz, WINDOW) if tz <= tx else (tx, sx)
+    t, s = (tz, sz) if tz <= tx else (tx, sx)
     if ty < t:
         t, s = ty, sy
     return t, (s if t < INF else -1)
-
-
-@njit(cache=True, inline="always")
-def _face_uv(s, x, y, z):
-    """A point on surface s in that face's (u, v): window (x, y); x0/x1 (y, z); y0/y1 (x, z)."""
-    if s == WINDOW:
-        return x, y
-    if s == X0 or s == X1:
-        return y, z
-    return x, z
 
 
 @njit(cache=True, error_model="numpy", fastmath={"nsz", "arcp", "contract", "afn"})
@@ -91,7 +85,10 @@ def trace_block(params, xs, ys, lx, ly, wx, wy, bwx, bwy, planes, cmin, cmax, bm
     The whole bounce loop, heightfield search included, is written out in
     this one function on purpose: numba reference-counts (atomically) every
     array passed to a call, inlined or not, and per segment that cost more
-    than the tracing.  Scalar-only helpers are fine.
+    than the tracing.  Scalar-only helpers are fine, and so are the shared
+    physics of `pipeline.trace.interaction` (inlined; they take only the
+    params vector, read-only).  This loop finds where each segment ends;
+    `interact` decides what happens there.
 
     The heightfield search walks the ray's xy-projection over BLOCK_CELLS-wide
     blocks first and descends into a block's cells only when the ray's
@@ -116,8 +113,9 @@ def trace_block(params, xs, ys, lx, ly, wx, wy, bwx, bwy, planes, cmin, cmax, bm
     zlo, zhi : float
         The heightfield's min and max height.
     outcome, reflections, segments : (count,) int arrays
-        Filled with each photon's outcome code (OUT_*), reflections made before
-        its end, and straight segments traced.
+        Filled with each photon's fate code (`pipeline.trace.interaction`:
+        DETECTED + k for sensor k), reflections made before its end, and
+        straight segments traced.
     path : (m, 3) float
         With m > 0 (and count == 1): filled with the start point and up to
         m - 1 interaction points.  Pass an empty (0, 3) array otherwise.
@@ -127,13 +125,10 @@ def trace_block(params, xs, ys, lx, ly, wx, wy, bwx, bwy, planes, cmin, cmax, bm
     int
         Points recorded into `path` for the last photon.
     """
-    width, depth, height = params[P_WIDTH], params[P_DEPTH], params[P_HEIGHT]
-    face = int(params[P_FACE])
-    u0, u1, v0, v1 = params[P_U0], params[P_U1], params[P_V0], params[P_V1]
-    source = int(params[P_SOURCE])
-    max_ref = int(params[P_MAXREF])
-    r_reflector, r_walls, r_window = params[P_R_REFLECTOR], params[P_R_WALLS], params[P_R_WINDOW]
-    sensor_eff = params[P_SENSOR_EFF]
+    width, depth = params[P_WIDTH], params[P_DEPTH]
+    has_guide = params[P_GUIDE] > 0.0
+    g_bottom, g_top = params[P_G_BOTTOM], params[P_G_TOP]
+    top_region = HIGH if has_guide else LOW
     nx1 = xs.size - 1
     ny1 = ys.size - 1
     nbx = bwx.size
@@ -145,19 +140,21 @@ def trace_block(params, xs, ys, lx, ly, wx, wy, bwx, bwy, planes, cmin, cmax, bm
     rec = 0
     for q in range(count):
         photon = first + q
-        ox, oy, oz, dx, dy, dz = start_photon(width, depth, source, face == WINDOW,
-                                              u0, u1, v0, v1, key, photon)
+        ox, oy, oz, dx, dy, dz, region = start_photon(params, key, photon)
         rec = 0
         if n_path > 0:
             path[0, 0], path[0, 1], path[0, 2] = ox, oy, oz
             rec = 1
         nref = 0
         nseg = 0
+        nsens = 0
         skip = -1
-        result = OUT_ESCAPED
+        fate = ESCAPED_GAP
         while True:
             nseg += 1
-            t_plane, s = _nearest_plane(width, depth, ox, oy, oz, dx, dy, dz)
+            z_below, s_below, z_above, s_above = region_planes(has_guide, g_bottom, g_top, region)
+            t_plane, s = _nearest_plane(width, depth, ox, oy, oz, dx, dy, dz,
+                                        z_below, s_below, z_above, s_above)
             # Reciprocal direction, once per segment: the walk multiplies
             # (inf on a zero component, error_model numpy; guarded below).
             idx = 1.0 / dx
@@ -170,11 +167,14 @@ def trace_block(params, xs, ys, lx, ly, wx, wy, bwx, bwy, planes, cmin, cmax, bm
             # ---- heightfield: nearest triangle hit before t_plane ----------
             tri = -1
             t_hit = INF
-            # Clip the ray to the heightfield's z-slab.
+            # Clip the ray to the heightfield's z-slab (only the top region
+            # reaches the reflector: it lies above the guide).
             t0 = T_MIN
             t1 = t_plane
-            slab = True
-            if dz != 0.0:
+            slab = region == top_region
+            if not slab:
+                pass
+            elif dz != 0.0:
                 idz = 1.0 / dz
                 ta = (zlo - T_SLACK - oz) * idz
                 tb = (zhi + T_SLACK - oz) * idz
@@ -315,14 +315,19 @@ def trace_block(params, xs, ys, lx, ly, wx, wy, bwx, bwy, planes, cmin, cmax, bm
                 s = REFLECTOR
             else:
                 t = t_plane
-            if s < 0:
-                result = OUT_ESCAPED
-                break
             hx = ox + t * dx
             hy = oy + t * dy
             hz = oz + t * dz
-            if s != REFLECTOR:
-                # Snap onto the analytic plane hit.
+            # Snap onto the analytic plane hit; the normal faces the photon.
+            if s == REFLECTOR:
+                cell = tri // 2
+                k = tri - 2 * cell
+                j = cell // nx1
+                i = cell - j * nx1
+                inv = planes[j, i, k, 3]
+                # unit normal (a, b, -1) / |.|, facing down into the box
+                nx_, ny_, nz_ = planes[j, i, k, 0] * inv, planes[j, i, k, 1] * inv, -inv
+            else:
                 if s == WINDOW:
                     hz = 0.0
                 elif s == X0:
@@ -331,60 +336,25 @@ def trace_block(params, xs, ys, lx, ly, wx, wy, bwx, bwy, planes, cmin, cmax, bm
                     hx = width
                 elif s == Y0:
                     hy = 0.0
-                else:
+                elif s == Y1:
                     hy = depth
-                if s != WINDOW and hz > height + WALL_TOP_SLACK:
-                    result = OUT_ESCAPED  # above the walls: out of the box
-                    break
-            if rec < n_path:
+                elif s == GUIDE_BOTTOM:
+                    hz = g_bottom
+                elif s == GUIDE_TOP:
+                    hz = g_top
+                nx_, ny_, nz_ = plane_normal(s, dz)
+            sensor = sensor_at(params, s, hx, hy, hz)
+            fate, dx, dy, dz, region, nref, nsens = interact(
+                params, key, photon, s, sensor, region, hz, t, dx, dy, dz, nx_, ny_, nz_,
+                nref, nseg, nsens)
+            if rec < n_path and s >= 0 and fate != ESCAPED_GAP:
                 path[rec, 0], path[rec, 1], path[rec, 2] = hx, hy, hz
                 rec += 1
-            if s == face:
-                fu, fv = _face_uv(s, hx, hy, hz)
-                if u0 <= fu <= u1 and v0 <= fv <= v1:
-                    if sensor_eff < 1.0 and uniform(key, photon, DRAW_SENSOR) >= sensor_eff:
-                        result = OUT_ABSORBED
-                    else:
-                        result = OUT_DETECTED
-                    break
-            nref += 1
-            if nref > max_ref:
-                nref -= 1
-                result = OUT_LIMIT
-                break
-            if s == REFLECTOR:
-                r = r_reflector
-            elif s == WINDOW:
-                r = r_window
-            else:
-                r = r_walls
-            if r < 1.0 and uniform(key, photon, DRAW_SURVIVAL + nref) >= r:
-                result = OUT_ABSORBED
+            if fate != ALIVE:
                 break
             ox, oy, oz = hx, hy, hz
-            if s == REFLECTOR:
-                cell = tri // 2
-                k = tri - 2 * cell
-                j = cell // nx1
-                i = cell - j * nx1
-                inv = planes[j, i, k, 3]
-                # unit normal (a, b, -1) / |.|, facing down into the box; the
-                # reflection keeps |d| = 1 to rounding, so no renormalisation.
-                nx_, ny_, nz_ = planes[j, i, k, 0] * inv, planes[j, i, k, 1] * inv, -inv
-                dn = 2.0 * (dx * nx_ + dy * ny_ + dz * nz_)
-                dx -= dn * nx_
-                dy -= dn * ny_
-                dz -= dn * nz_
-                skip = tri
-            else:
-                if s == WINDOW:
-                    dz = -dz
-                elif s == X0 or s == X1:
-                    dx = -dx
-                else:
-                    dy = -dy
-                skip = -1
-        outcome[q] = result
+            skip = tri  # -1 unless the reflector: a plane meets a ray leaving it only at its start
+        outcome[q] = fate
         reflections[q] = nref
         segments[q] = nseg
     return rec
@@ -393,13 +363,17 @@ def trace_block(params, xs, ys, lx, ly, wx, wy, bwx, bwy, planes, cmin, cmax, bm
 #: Photons per block of the parallel loops: big enough that per-call array
 #: reference counts vanish, small enough to balance two cores.
 PHOTONS_PER_TASK = 64
+#: Photons per call of the compiled loop: their per-photon arrays (10 bytes
+#: each) are tallied and dropped before the next batch, so memory stays flat
+#: whatever the photon count.
+BATCH = 1 << 20
 
 
 @njit(cache=True, parallel=True)
 def _trace_many(params, xs, ys, lx, ly, wx, wy, bwx, bwy, planes, cmin, cmax, bmin, bmax,
                 zlo, zhi, key, first, n):
-    outcome = np.empty(n, dtype=np.int8)
-    nref = np.empty(n, dtype=np.int16)
+    outcome = np.empty(n, dtype=np.int16)
+    nref = np.empty(n, dtype=np.int32)
     nseg = np.empty(n, dtype=np.int32)
     no_path = np.empty((0, 3))
     n_blocks = (n + PHOTONS_PER_TASK - 1) // PHOTONS_PER_TASK
@@ -413,11 +387,11 @@ def _trace_many(params, xs, ys, lx, ly, wx, wy, bwx, bwy, planes, cmin, cmax, bm
 
 @njit(cache=True, parallel=True)
 def _trace_population(params, xs, ys, lx, ly, wx, wy, bwx, bwy, planes, cmin, cmax, bmin, bmax,
-                      zlo, zhi, key, n, batches):
+                      zlo, zhi, key, n, batches, n_codes):
     n_ind = planes.shape[0]
     n_blocks = (n + PHOTONS_PER_TASK - 1) // PHOTONS_PER_TASK
-    outcome = np.empty((n_ind, n), dtype=np.int8)
-    nref = np.empty((n_ind, n), dtype=np.int16)
+    outcome = np.empty((n_ind, n), dtype=np.int16)
+    nref = np.empty((n_ind, n), dtype=np.int32)
     nseg = np.empty((n_ind, n), dtype=np.int32)
     no_path = np.empty((0, 3))
     for job in prange(n_ind * n_blocks):
@@ -428,38 +402,64 @@ def _trace_population(params, xs, ys, lx, ly, wx, wy, bwx, bwy, planes, cmin, cm
                     bmin[ind], bmax[ind], zlo[ind], zhi[ind], key, lo, hi - lo, outcome[ind, lo:hi],
                     nref[ind, lo:hi], nseg[ind, lo:hi], no_path)
     det = np.zeros((n_ind, batches), dtype=np.int64)
+    fates = np.zeros((n_ind, n_codes), dtype=np.int64)
     for ind in range(n_ind):
         for photon in range(n):
-            if outcome[ind, photon] == OUT_DETECTED:
+            code = outcome[ind, photon]
+            fates[ind, code] += 1
+            if code >= DETECTED:
                 det[ind, (photon * batches) // n] += 1
-    return det, nseg
+    return det, fates, nseg
+
+
+def photon_fates(scene: Scene, hf: Heightfield, photons: int, seed: int, first_photon: int = 0):
+    """Each photon's fate, reflections and segments (for paired comparisons of engines).
+
+    Returns
+    -------
+    fate : (photons,) int16
+        `pipeline.trace.interaction` codes: DETECTED + k for sensor k.
+    reflections : (photons,) int32
+    segments : (photons,) int32
+    """
+    prepared = prepare(hf)
+    return _trace_many(scene.params, *prepared, np.uint64(stream_key(seed)), first_photon, photons)
 
 
 def trace_heightfield(scene: Scene, hf: Heightfield, photons: int, seed: int,
-                      first_photon: int = 0) -> TraceResult:
+                      first_photon: int = 0, progress=None) -> TraceResult:
     """Trace `photons` photons through the trap whose reflector is `hf`.
 
     Parameters
     ----------
     scene : Scene
     hf : Heightfield
-        Heights in (0, scene.height], mm, on a grid spanning the window.
+        Heights in (0, scene.height], mm, on a grid spanning the window (above
+        the guide's top face when there is a guide).
     photons : int
-        Number of photons generated.
+        Number of photons generated.  Traced in batches of `BATCH` whose
+        counts are summed, so memory does not grow with the count.
     seed : int
         The stream's seed (>= 0).  Photon ids run from `first_photon`, so
         consecutive calls with consecutive ranges continue one stream.
+    progress : callable, optional
+        Called after each batch with the photons traced so far.
     """
     if photons < 1:
         raise ValueError(f"expected photons >= 1, got {photons}")
     prepared = prepare(hf)
+    if scene.guide is not None and not prepared[-2] > scene.guide.top:
+        raise ValueError(f"the reflector (lowest point {prepared[-2]:g} mm) dips into the guide "
+                         f"(top face at {scene.guide.top:g} mm)")
+    params = scene.params
+    key = np.uint64(stream_key(seed))
+    tally = Tally(scene.n_sensors, scene.max_reflections)
     start = time.perf_counter()
-    outcome, nref, nseg = _trace_many(scene.params, *prepared, np.uint64(stream_key(seed)),
-                                      first_photon, photons)
-    seconds = time.perf_counter() - start
-    counts = outcome_counts(outcome, nref, scene.max_reflections)
-    return TraceResult(engine="kernel", photons=photons, segments=int(nseg.sum(dtype=np.int64)),
-                       seed=seed, seconds=seconds, **counts)
+    for lo, n in batch_ranges(first_photon, photons, BATCH):
+        tally.add(*_trace_many(params, *prepared, key, lo, n))
+        if progress is not None:
+            progress(lo + n - first_photon)
+    return tally.result("kernel", seed, time.perf_counter() - start)
 
 
 def trace_paths(scene: Scene, hf: Heightfield, photons: int, seed: int):
@@ -467,18 +467,19 @@ def trace_paths(scene: Scene, hf: Heightfield, photons: int, seed: int):
 
     Returns
     -------
-    list of ((m, 3) float array of points, outcome code OUT_*)
+    list of ((m, 3) float array of points, fate code of `pipeline.trace.interaction`)
     """
     prepared = prepare(hf)
     key = np.uint64(stream_key(seed))
+    params = scene.params
     # the dtypes of _trace_many's outputs, so the compiled trace_block is reused
-    outcome = np.empty(1, dtype=np.int8)
-    reflections = np.empty(1, dtype=np.int16)
+    outcome = np.empty(1, dtype=np.int16)
+    reflections = np.empty(1, dtype=np.int32)
     segments = np.empty(1, dtype=np.int32)
     out = []
     for p in range(photons):
         path = np.empty((scene.max_reflections + 3, 3))
-        m = trace_block(scene.params, *prepared, key, p, 1, outcome, reflections, segments, path)
+        m = trace_block(params, *prepared, key, p, 1, outcome, reflections, segments, path)
         out.append((path[:m].copy(), int(outcome[0])))
     return out
 
@@ -489,20 +490,25 @@ class PopulationResult:
     Attributes
     ----------
     detected : (P,) int
+        Detected by any sensor.
     detected_by_batch : (P, batches) int
         The photons split into `batches` consecutive groups of (nearly) equal size.
+    fates : (P, DETECTED + n_sensors) int
+        Each individual's photons by fate code (`pipeline.trace.interaction`).
     photons : int
         Photons per individual.
     segments : int
         Segments traced, all individuals together.
     """
 
-    def __init__(self, detected_by_batch: np.ndarray, photons: int, segments: int, seconds: float):
+    def __init__(self, detected_by_batch: np.ndarray, photons: int, segments: int, seconds: float,
+                 fates: np.ndarray | None = None):
         self.detected_by_batch = detected_by_batch
         self.detected = detected_by_batch.sum(axis=1)
         self.photons = photons
         self.segments = segments
         self.seconds = seconds
+        self.fates = fates
 
     @property
     def efficiency(self) -> np.ndarray:
@@ -538,9 +544,13 @@ def trace_population(scene: Scene, x: np.ndarray, y: np.ndarray, zs: np.ndarray,
     planes, cmin, cmax = heightfield_planes(x, y, zs)
     zlo = zs.reshape(zs.shape[0], -1).min(axis=1)
     zhi = zs.reshape(zs.shape[0], -1).max(axis=1)
+    if scene.guide is not None and zs.shape[0] and not zlo.min() > scene.guide.top:
+        raise ValueError(f"a reflector (lowest point {zlo.min():g} mm) dips into the guide "
+                         f"(top face at {scene.guide.top:g} mm)")
     start = time.perf_counter()
     bmin, bmax = block_bounds(cmin, cmax)
-    det, segs = _trace_population(scene.params, *grid_arrays(x, y), planes, cmin, cmax, bmin, bmax, zlo, zhi,
-                                  np.uint64(stream_key(seed)), photons, batches)
+    det, fates, segs = _trace_population(scene.params, *grid_arrays(x, y), planes, cmin, cmax, bmin, bmax,
+                                         zlo, zhi, np.uint64(stream_key(seed)), photons, batches,
+                                         DETECTED + scene.n_sensors)
     return PopulationResult(det, photons, int(segs.sum(dtype=np.int64)),
-                            time.perf_counter() - start)
+                            time.perf_counter() - start, fates)

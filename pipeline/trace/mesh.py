@@ -2,14 +2,28 @@
 
 Traces the same trap as the kernel, with the reflector given as any triangle
 mesh in the box frame: an exported STL, or a heightfield turned into a mesh.
-It shares the photon sources and the physics definition with the kernel
-(`pipeline.trace.sources`, the rules in DESIGN.md), not the intersection code:
-the window and walls are analytic planes, everything else is Embree.
+It shares the photon sources and the physics with the kernel -- the very same
+functions: `pipeline.trace.sources` for the photons and
+`pipeline.trace.interaction` for what happens at every hit -- not the
+intersection code: the window, the walls and the guide's faces are analytic
+planes, the reflector is Embree's.
 
 The bounce loop is vectorised over the live photons; each bounce's Embree
-query is split across threads (embreex releases the GIL), so both cores work.
-Embree works in float32, so every relaunch starts a hair (`RELAUNCH_MM`) off
-the surface along its normal, or Embree reports the surface the photon sits on.
+query (only for the photons above the guide, where the reflector is) is
+split across threads (embreex releases the GIL), so both cores work.
+
+Embree works in float32; the photons do not.  Each photon keeps its exact
+float64 position (on the surface it last met, as in the kernel); only the
+Embree query starts a hair (`RELAUNCH_MM`) off that surface along its normal,
+or Embree would report the surface the photon sits on.  Embree's answer is
+then refined in float64 (`_refine`): the true ray is intersected with the
+reported triangle's plane, and when the point falls outside that triangle
+(the query ray ran beside the true one), the triangles around it -- and
+around the triangle just left, for a hit closer than the query could see --
+are tested exactly.  So the mesh engine follows the photon the kernel
+follows to rounding, and a paired comparison of the two sees geometry, not
+float32.  Long runs go in batches of `BATCH` photons whose counts are summed,
+so memory stays flat.
 """
 
 from __future__ import annotations
@@ -22,22 +36,26 @@ import numpy as np
 
 from numba import njit, prange
 
-from pipeline.trace.result import TraceResult, outcome_counts
+from pipeline.trace.batches import batch_ranges
+from pipeline.trace.interaction import ALIVE, interact, plane_normal, region_planes, sensor_at
+from pipeline.trace.result import TraceResult, Tally
 from pipeline.trace.scene import (
-    P_DEPTH, P_FACE, P_HEIGHT, P_MAXREF, P_R_REFLECTOR, P_R_WALLS, P_R_WINDOW, P_SENSOR_EFF,
-    P_U0, P_U1, P_V0, P_V1, P_WIDTH, REFLECTOR, WINDOW, X0, X1, Y0, Y1, Scene,
+    GUIDE_BOTTOM, GUIDE_TOP, HIGH, LOW, P_DEPTH, P_G_BOTTOM, P_G_TOP, P_GUIDE, P_WIDTH, REFLECTOR,
+    WINDOW, X0, X1, Y0, Y1, Scene,
 )
-from pipeline.trace.sources import DRAW_SENSOR, DRAW_SURVIVAL, sample_photons, stream_key, uniform
+from pipeline.trace.sources import sample_photons, stream_key
 
 #: Offset (mm) of each relaunch along the surface normal, above float32's
 #: resolution at 100 mm (~8e-6 mm).
 RELAUNCH_MM = 1e-4
-#: A wall hit this far (mm) above the wall height is outside the box.
-WALL_TOP_SLACK = 1e-6
 #: Photons per Embree call on each thread.
 CHUNK = 65536
-
-OUT_DETECTED, OUT_ABSORBED, OUT_LIMIT, OUT_ESCAPED = 0, 1, 2, 3
+#: A hit closer than this (mm along the unit ray) is the surface the photon
+#: starts on (as in the kernel).
+T_MIN = 1e-9
+#: Photons per batch: the live arrays (~150 bytes a photon with Embree's
+#: copies) are dropped before the next batch.
+BATCH = 1 << 18
 
 
 class MeshScene:
@@ -60,6 +78,8 @@ class MeshScene:
                              f"{vertices.shape} and {faces.shape}")
         if faces.size and (faces.min() < 0 or faces.max() >= len(vertices)):
             raise ValueError("faces index vertices that do not exist")
+        #: the mesh's lowest point, mm (it must clear a light guide)
+        self.zmin = float(vertices[:, 2].min()) if len(vertices) else np.inf
         self.scene = rtcore_scene.EmbreeScene()
         TriangleMesh(scene=self.scene, vertices=vertices.astype(np.float32),
                      indices=faces.astype(np.int32))
@@ -69,6 +89,10 @@ class MeshScene:
         # Degenerate triangles keep a zero normal; Embree never reports them.
         self.normals = np.divide(normals, length[:, None], out=np.zeros_like(normals),
                                  where=length[:, None] > 0)
+        #: float64 corners (f, 3, 3) and the triangles around each triangle
+        #: (sharing a vertex), CSR: for the exact refinement of Embree's hits
+        self.corners = np.ascontiguousarray(tri)
+        self.around_start, self.around = _vertex_neighbours(faces, len(vertices))
         self.threads = threads or max(1, min(os.cpu_count() or 1, 8))
         self._pool = ThreadPoolExecutor(self.threads) if self.threads > 1 else None
 
@@ -106,30 +130,133 @@ class MeshScene:
             self._pool = None
 
 
-@njit(cache=True, parallel=True, error_model="numpy")
-def _advance(params, key, first, o, d, slot, nref, t_mesh, prim, normals, outcome, nref_out, keep):
-    """One bounce of every live photon, given Embree's nearest mesh hit.
+def _vertex_neighbours(faces: np.ndarray, n_vertices: int):
+    """For each triangle, the triangles sharing a vertex with it (itself included), as CSR.
 
-    Finds the nearest analytic plane (window, walls), picks the nearer of it
-    and the mesh, and applies the physics: escape, detection, the reflection
-    limit, survival, and the specular reflection with its relaunch offset.
-    Updates o, d, nref in place; marks in `keep` the photons still alive and
-    writes the others' outcome and reflection count at their slot (photon
-    id = first + slot).
+    Returns (start (f + 1,) int64, around (m,) int32): triangle k's
+    neighbours are around[start[k]:start[k + 1]].
     """
-    width, depth, height = params[P_WIDTH], params[P_DEPTH], params[P_HEIGHT]
-    face = int(params[P_FACE])
-    u0, u1, v0, v1 = params[P_U0], params[P_U1], params[P_V0], params[P_V1]
-    max_ref = int(params[P_MAXREF])
-    sensor_eff = params[P_SENSOR_EFF]
+    f = len(faces)
+    if f == 0:
+        return np.zeros(1, dtype=np.int64), np.zeros(0, dtype=np.int32)
+    tri_of = faces.ravel()
+    order = np.argsort(tri_of, kind="stable")
+    by_vertex = (order // 3).astype(np.int32)          # triangles, grouped by vertex
+    v_start = np.searchsorted(tri_of[order], np.arange(n_vertices + 1))
+    return _gather_neighbours(np.ascontiguousarray(faces, dtype=np.int64), v_start.astype(np.int64),
+                              by_vertex)
+
+
+@njit(cache=True)
+def _gather_neighbours(faces, v_start, by_vertex):
+    f = faces.shape[0]
+    start = np.zeros(f + 1, dtype=np.int64)
+    for k in range(f):
+        n = 0
+        for c in range(3):
+            v = faces[k, c]
+            n += v_start[v + 1] - v_start[v]
+        start[k + 1] = start[k] + n
+    around = np.empty(start[f], dtype=np.int32)
+    for k in range(f):
+        m = start[k]
+        for c in range(3):
+            v = faces[k, c]
+            for i in range(v_start[v], v_start[v + 1]):
+                around[m] = by_vertex[i]
+                m += 1
+    return start, around
+
+
+@njit(cache=True, inline="always")
+def _hit_triangle(corners, normals, f, ox, oy, oz, dx, dy, dz):
+    """Exact (float64) distance along the ray to triangle f, or inf when it misses it."""
+    nx, ny, nz = normals[f, 0], normals[f, 1], normals[f, 2]
+    denom = dx * nx + dy * ny + dz * nz
+    if denom == 0.0:
+        return np.inf
+    ax, ay, az = corners[f, 0, 0], corners[f, 0, 1], corners[f, 0, 2]
+    t = ((ax - ox) * nx + (ay - oy) * ny + (az - oz) * nz) / denom
+    if not t > T_MIN:
+        return np.inf
+    px, py, pz = ox + t * dx, oy + t * dy, oz + t * dz
+    # inside: the point is on the inner side of each edge (a relative tolerance of 1e-9)
+    for e in range(3):
+        bx, by, bz = corners[f, e, 0], corners[f, e, 1], corners[f, e, 2]
+        cx, cy, cz = corners[f, (e + 1) % 3, 0], corners[f, (e + 1) % 3, 1], corners[f, (e + 1) % 3, 2]
+        ex, ey, ez = cx - bx, cy - by, cz - bz
+        qx, qy, qz = px - bx, py - by, pz - bz
+        side = (ey * qz - ez * qy) * nx + (ez * qx - ex * qz) * ny + (ex * qy - ey * qx) * nz
+        if side < -1e-9 * (ex * ex + ey * ey + ez * ez):
+            return np.inf
+    return t
+
+
+@njit(cache=True, inline="always")
+def _refine(corners, normals, around_start, around, ox, oy, oz, dx, dy, dz, prim, from_prim):
+    """The exact nearest reflector hit of the true ray, from Embree's hit of the query ray.
+
+    prim : Embree's triangle (or -1); from_prim : the triangle the photon just
+    left (or -1), never hit again (a plane meets a ray leaving it only at its
+    start).  Returns (t, triangle) with t = inf, -1 when nothing is hit.
+    """
+    best_t = np.inf
+    best = -1
+    if prim >= 0:
+        t = _hit_triangle(corners, normals, prim, ox, oy, oz, dx, dy, dz) if prim != from_prim else np.inf
+        if t < np.inf:
+            best_t, best = t, prim
+        else:
+            # the query ray ran beside the true one: the true hit is on a triangle around prim
+            for i in range(around_start[prim], around_start[prim + 1]):
+                c = around[i]
+                if c == prim or c == from_prim:
+                    continue
+                t = _hit_triangle(corners, normals, c, ox, oy, oz, dx, dy, dz)
+                if t < best_t:
+                    best_t, best = t, c
+    if from_prim >= 0:
+        # a hit nearer than the query's offset can see: around the triangle just left
+        for i in range(around_start[from_prim], around_start[from_prim + 1]):
+            c = around[i]
+            if c == from_prim or c == best:
+                continue
+            t = _hit_triangle(corners, normals, c, ox, oy, oz, dx, dy, dz)
+            if t < best_t:
+                best_t, best = t, c
+    return best_t, best
+
+
+@njit(cache=True, parallel=True, error_model="numpy")
+def _advance(params, key, first, o, d, offset, from_prim, slot, nref, nseg, nsens, region, prim,
+             corners, normals, around_start, around, outcome, nref_out, nseg_out, keep):
+    """One bounce of every live photon, given Embree's nearest hit of its query ray.
+
+    Refines Embree's hit exactly (`_refine`), finds the nearest analytic
+    plane (walls, and the window or guide faces bounding the photon's
+    region), picks the nearer of it and the mesh (which only the top region
+    reaches), and hands the hit to the shared `interaction.interact`.
+    Updates o (exact), d, offset (the normal the next query starts off
+    along), from_prim and the per-photon counters in place; marks in `keep`
+    the photons still alive and writes the others' fate, reflections and
+    segments at their slot (photon id = first + slot).
+    """
+    width, depth = params[P_WIDTH], params[P_DEPTH]
+    has_guide = params[P_GUIDE] > 0.0
+    g_bottom, g_top = params[P_G_BOTTOM], params[P_G_TOP]
+    top_region = HIGH if has_guide else LOW
     for q in prange(o.shape[0]):
         ox, oy, oz = o[q, 0], o[q, 1], o[q, 2]
         dx, dy, dz = d[q, 0], d[q, 1], d[q, 2]
-        # analytic planes: window z = 0 and the four walls
+        reg = region[q]
+        z_below, s_below, z_above, s_above = region_planes(has_guide, g_bottom, g_top, reg)
+        # analytic planes: the walls and the region's horizontal planes
         t = np.inf
         s = -1
         if dz < 0.0:
-            t, s = -oz / dz, WINDOW
+            t, s = (z_below - oz) / dz, s_below
+        elif dz > 0.0 and s_above >= 0:
+            t, s = (z_above - oz) / dz, s_above
         if dx != 0.0:
             tt = ((width if dx > 0.0 else 0.0) - ox) / dx
             if tt < t:
@@ -138,15 +265,15 @@ def _advance(params, key, first, o, d, slot, nref, t_mesh, prim, normals, outcom
             tt = ((depth if dy > 0.0 else 0.0) - oy) / dy
             if tt < t:
                 t, s = tt, (Y1 if dy > 0.0 else Y0)
-        if t_mesh[q] < t:
-            t, s = t_mesh[q], REFLECTOR
+        f = -1
+        if reg == top_region:
+            tm, f = _refine(corners, normals, around_start, around, ox, oy, oz, dx, dy, dz,
+                            prim[q], from_prim[q])
+            if tm < t:
+                t, s = tm, REFLECTOR
         k = slot[q]
         photon = first + k
-        keep[q] = False
-        if s < 0:
-            outcome[k] = OUT_ESCAPED
-            nref_out[k] = nref[q]
-            continue
+        n_seg = nseg[q] + 1
         px, py, pz = ox + t * dx, oy + t * dy, oz + t * dz
         if s == WINDOW:
             pz = 0.0
@@ -158,67 +285,85 @@ def _advance(params, key, first, o, d, slot, nref, t_mesh, prim, normals, outcom
             py = 0.0
         elif s == Y1:
             py = depth
-        if s != REFLECTOR and s != WINDOW and pz > height + WALL_TOP_SLACK:
-            outcome[k] = OUT_ESCAPED  # out over the walls
-            nref_out[k] = nref[q]
-            continue
-        if s == face:
-            if s == WINDOW:
-                fu, fv = px, py
-            elif s == X0 or s == X1:
-                fu, fv = py, pz
-            else:
-                fu, fv = px, pz
-            if u0 <= fu <= u1 and v0 <= fv <= v1:
-                if sensor_eff < 1.0 and uniform(key, photon, DRAW_SENSOR) >= sensor_eff:
-                    outcome[k] = OUT_ABSORBED
-                else:
-                    outcome[k] = OUT_DETECTED
-                nref_out[k] = nref[q]
-                continue
-        n_ref = nref[q] + 1
-        if n_ref > max_ref:
-            outcome[k] = OUT_LIMIT
-            nref_out[k] = nref[q]
-            continue
+        elif s == GUIDE_BOTTOM:
+            pz = g_bottom
+        elif s == GUIDE_TOP:
+            pz = g_top
         if s == REFLECTOR:
-            r = params[P_R_REFLECTOR]
-        elif s == WINDOW:
-            r = params[P_R_WINDOW]
-        else:
-            r = params[P_R_WALLS]
-        if r < 1.0 and uniform(key, photon, DRAW_SURVIVAL + n_ref) >= r:
-            outcome[k] = OUT_ABSORBED
-            nref_out[k] = n_ref
-            continue
-        if s == REFLECTOR:
-            f = prim[q]
             nx_, ny_, nz_ = normals[f, 0], normals[f, 1], normals[f, 2]
             if nx_ * dx + ny_ * dy + nz_ * dz > 0.0:  # face the incoming ray
                 nx_, ny_, nz_ = -nx_, -ny_, -nz_
-        elif s == WINDOW:
-            nx_, ny_, nz_ = 0.0, 0.0, 1.0
-        elif s == X0:
-            nx_, ny_, nz_ = 1.0, 0.0, 0.0
-        elif s == X1:
-            nx_, ny_, nz_ = -1.0, 0.0, 0.0
-        elif s == Y0:
-            nx_, ny_, nz_ = 0.0, 1.0, 0.0
         else:
-            nx_, ny_, nz_ = 0.0, -1.0, 0.0
-        dn = 2.0 * (dx * nx_ + dy * ny_ + dz * nz_)
-        dx, dy, dz = dx - dn * nx_, dy - dn * ny_, dz - dn * nz_
-        norm = 1.0 / np.sqrt(dx * dx + dy * dy + dz * dz)
-        d[q, 0], d[q, 1], d[q, 2] = dx * norm, dy * norm, dz * norm
-        o[q, 0] = px + RELAUNCH_MM * nx_
-        o[q, 1] = py + RELAUNCH_MM * ny_
-        o[q, 2] = pz + RELAUNCH_MM * nz_
+            nx_, ny_, nz_ = plane_normal(s, dz)
+        sensor = sensor_at(params, s, px, py, pz)
+        fate, dx, dy, dz, reg, n_ref, n_sens = interact(
+            params, key, photon, s, sensor, reg, pz, t, dx, dy, dz, nx_, ny_, nz_,
+            nref[q], n_seg, nsens[q])
+        if fate != ALIVE:
+            keep[q] = False
+            outcome[k] = fate
+            nref_out[k] = n_ref
+            nseg_out[k] = n_seg
+            continue
+        d[q, 0], d[q, 1], d[q, 2] = dx, dy, dz
+        o[q, 0], o[q, 1], o[q, 2] = px, py, pz
+        if s == GUIDE_BOTTOM or s == GUIDE_TOP:
+            # analytic and far from the mesh: the region decides what comes next
+            offset[q, 0], offset[q, 1], offset[q, 2] = 0.0, 0.0, 0.0
+        elif dx * nx_ + dy * ny_ + dz * nz_ >= 0.0:
+            offset[q, 0], offset[q, 1], offset[q, 2] = nx_, ny_, nz_
+        else:
+            offset[q, 0], offset[q, 1], offset[q, 2] = -nx_, -ny_, -nz_
+        from_prim[q] = f if s == REFLECTOR else -1
         nref[q] = n_ref
+        nseg[q] = n_seg
+        nsens[q] = n_sens
+        region[q] = reg
         keep[q] = True
 
 
+def _trace_batch(params, mesh_scene: MeshScene, key, top_region: int, first: int, photons: int):
+    """Per-photon fates, reflections and segments of photons first .. first+photons-1."""
+    o, d, region = sample_photons(params, key, first, photons)
+    offset = np.zeros_like(o)        # the query starts RELAUNCH_MM along this off the photon
+    from_prim = np.full(photons, -1, dtype=np.int64)
+    # slot: index into the per-photon outputs; the photon id is first + slot
+    slot = np.arange(photons, dtype=np.int64)
+    nref = np.zeros(photons, dtype=np.int32)
+    nseg, nsens = nref.copy(), nref.copy()
+    outcome = np.full(photons, -1, dtype=np.int16)
+    nref_out = np.zeros(photons, dtype=np.int32)
+    nseg_out = np.zeros(photons, dtype=np.int32)
+    ms = mesh_scene
+    while slot.size:
+        up = region == top_region
+        if up.all():
+            prim = ms.intersect(o + RELAUNCH_MM * offset, d)[1]
+        else:
+            prim = np.full(slot.size, -1, dtype=np.int64)
+            if up.any():
+                prim[up] = ms.intersect(o[up] + RELAUNCH_MM * offset[up], d[up])[1]
+        keep = np.empty(slot.size, dtype=np.bool_)
+        _advance(params, key, first, o, d, offset, from_prim, slot, nref, nseg, nsens, region, prim,
+                 ms.corners, ms.normals, ms.around_start, ms.around, outcome, nref_out, nseg_out,
+                 keep)
+        if not keep.all():
+            o, d, offset, from_prim, slot = o[keep], d[keep], offset[keep], from_prim[keep], slot[keep]
+            region, nref, nseg, nsens = region[keep], nref[keep], nseg[keep], nsens[keep]
+    return outcome, nref_out, nseg_out
+
+
+def photon_fates(scene: Scene, mesh_scene: MeshScene, photons: int, seed: int, first_photon: int = 0):
+    """Each photon's fate, reflections and segments (for paired comparisons of engines).
+
+    Same arrays as `pipeline.trace.kernel.photon_fates`.
+    """
+    top = HIGH if scene.guide is not None else LOW
+    return _trace_batch(scene.params, mesh_scene, np.uint64(stream_key(seed)), top, first_photon, photons)
+
+
 def trace_mesh(scene: Scene, mesh_scene: MeshScene, photons: int, seed: int,
-               first_photon: int = 0) -> TraceResult:
+               first_photon: int = 0, progress=None) -> TraceResult:
     """Trace `photons` photons through the trap whose reflector is a triangle mesh.
 
     Parameters
@@ -228,29 +373,24 @@ def trace_mesh(scene: Scene, mesh_scene: MeshScene, photons: int, seed: int,
         The reflector (any triangles, box frame, mm).  Build it once with
         `MeshScene.from_trimesh(mesh)` and reuse it across calls.
     photons : int
+        Traced in batches of `BATCH` whose counts are summed.
     seed : int
         Same stream as the kernel's: the same seed starts the same photons.
+    progress : callable, optional
+        Called after each batch with the photons traced so far.
     """
     if photons < 1:
         raise ValueError(f"expected photons >= 1, got {photons}")
+    if scene.guide is not None and not mesh_scene.zmin > scene.guide.top:
+        raise ValueError(f"the reflector mesh (lowest point {mesh_scene.zmin:g} mm) dips into the guide "
+                         f"(top face at {scene.guide.top:g} mm)")
     start = time.perf_counter()
     key = np.uint64(stream_key(seed))
     params = scene.params
-    o, d = sample_photons(params, key, first_photon, photons)
-    # slot: index into the per-photon outputs; the photon id is first_photon + slot
-    slot = np.arange(photons, dtype=np.int64)
-    nref_live = np.zeros(photons, dtype=np.int64)
-    outcome = np.full(photons, -1, dtype=np.int8)
-    nref = np.zeros(photons, dtype=np.int64)
-    segments = 0
-    while slot.size:
-        segments += slot.size
-        t_mesh, prim = mesh_scene.intersect(o, d)
-        keep = np.empty(slot.size, dtype=np.bool_)
-        _advance(params, key, first_photon, o, d, slot, nref_live, t_mesh, prim,
-                 mesh_scene.normals, outcome, nref, keep)
-        if not keep.all():
-            o, d, slot, nref_live = o[keep], d[keep], slot[keep], nref_live[keep]
-    counts = outcome_counts(outcome, nref, scene.max_reflections)
-    return TraceResult(engine="mesh", photons=photons, segments=int(segments), seed=seed,
-                       seconds=time.perf_counter() - start, **counts)
+    top = HIGH if scene.guide is not None else LOW
+    tally = Tally(scene.n_sensors, scene.max_reflections)
+    for lo, n in batch_ranges(first_photon, photons, BATCH):
+        tally.add(*_trace_batch(params, mesh_scene, key, top, lo, n))
+        if progress is not None:
+            progress(lo + n - first_photon)
+    return tally.result("mesh", seed, time.perf_counter() - start)

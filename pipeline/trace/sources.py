@@ -1,26 +1,35 @@
-"""Photon sources and the counter-based random stream both tracers share.
+"""Photon sources and the counter-based random stream every engine shares.
 
 Every random number is a pure function of (seed, photon index, draw index):
 ``uniform(key, photon, draw)`` hashes the three with SplitMix64's finaliser.
 So a photon's history does not depend on which thread traced it, on how many
 threads there are, or on which engine traced it: the kernel and the mesh
-engine start the very same photons and make the very same survival draws.
+engine start the very same photons and make the very same draws.
 
-Draw indices (per photon):
+Draw indices (per photon).  An index keeps its meaning for ever; new draws
+get new indices:
 - ``DRAW_POSITION + 2*k, +1``: the k-th try of the start point (k < 32); a try
-  that lands on a window sensor is rejected, so photons start outside it.
+  that lands on a window sensor is rejected, so photons start outside them.
+  The guide source uses the first try for its (x, y).
 - ``DRAW_DIRECTION, +1``: the start direction.
-- ``DRAW_SENSOR``: the sensor's detection-efficiency draw.
-- ``DRAW_SURVIVAL + n``: survival of reflection n (1-based), only when R < 1.
+- ``DRAW_SENSOR``: the detection draw of the photon's first sensor hit.
+- ``DRAW_SURVIVAL + n``: survival of reflection n (1-based), only when R < 1
+  (the sensor's reflectivity included).
+- ``DRAW_START_Z``: the guide source's height inside the guide.
+- ``DRAW_EVENT + EVENT_STRIDE * m + j``: the draws of the interaction that
+  ends the photon's segment m (1-based), j one of `pipeline.trace.interaction`'s
+  ``J_*`` (transmission or Fresnel choice, diffuse choice, Lambertian
+  direction, bulk absorption, detection at a later sensor hit).  Far above
+  every survival index (reflections are capped long before 2^32).
 """
-
 from __future__ import annotations
 
 import numpy as np
 from numba import njit
 
 from pipeline.trace.scene import (
-    P_DEPTH, P_FACE, P_SOURCE, P_U0, P_U1, P_V0, P_V1, P_WIDTH, WINDOW,
+    P_DEPTH, P_G_BOTTOM, P_G_TOP, P_N_SENSORS, P_SENSORS, P_SOURCE, P_START_Z, P_WIDTH,
+    GUIDE, LOW, S_FACE, S_U0, S_U1, S_V0, S_V1, SENSOR_STRIDE, START_Z, WINDOW,  # noqa: F401 (START_Z re-exported)
 )
 
 GOLDEN = np.uint64(0x9E3779B97F4A7C15)
@@ -33,10 +42,9 @@ POSITION_TRIES = 32
 DRAW_DIRECTION = 64
 DRAW_SENSOR = 66
 DRAW_SURVIVAL = 67
-
-#: Start height above the window (mm): a hair above z = 0 so that no engine
-#: reports the window the photon sits on.
-START_Z = 1e-4
+DRAW_START_Z = 1 << 31
+DRAW_EVENT = 1 << 32
+EVENT_STRIDE = 8
 
 
 @njit(cache=True, inline="always")
@@ -61,34 +69,51 @@ def uniform(key, photon, draw):
 
 
 @njit(cache=True, inline="always")
-def start_photon(width, depth, source, window_sensor, u0, u1, v0, v1, key, photon):
-    """Start point and direction of one photon (scalar arguments only).
+def _on_window_sensor(params, x, y):
+    """Is the window point (x, y) on a window sensor?"""
+    for k in range(int(params[P_N_SENSORS])):
+        b = P_SENSORS + SENSOR_STRIDE * k
+        if (params[b + S_FACE] == WINDOW and params[b + S_U0] <= x <= params[b + S_U1]
+                and params[b + S_V0] <= y <= params[b + S_V1]):
+            return True
+    return False
 
-    Scalars rather than the params array: numba reference-counts every array
-    passed into an inlined call, and on this machine those atomic counts cost
-    more than the tracing itself.
 
-    Parameters
-    ----------
-    source : int
-        0 parallel, 1 isotropic, 2 lambertian.
-    window_sensor : bool
-        True when the sensor rectangle [u0, u1] x [v0, v1] is on the window:
-        start points inside it are redrawn.
+@njit(cache=True, inline="always")
+def start_photon(params, key, photon):
+    """Start point, direction and region of one photon.
+
+    Sources 0 parallel (+z), 1 isotropic (upper hemisphere), 2 lambertian
+    start uniformly on the window, `params[P_START_Z]` above it, outside every
+    window sensor (up to 32 tries), in region LOW.  Source 3 (guide) starts
+    uniformly inside the guide, isotropic over the full sphere, in region GUIDE.
 
     Returns
     -------
-    (ox, oy, oz, dx, dy, dz) : floats; origin in mm on the window, unit direction.
+    (ox, oy, oz, dx, dy, dz, region) : origin in mm, unit direction, region.
     """
+    width, depth, source = params[P_WIDTH], params[P_DEPTH], int(params[P_SOURCE])
     x = 0.0
     y = 0.0
+    if source == 3:   # inside the guide, isotropic over the full sphere
+        x = uniform(key, photon, DRAW_POSITION) * width
+        y = uniform(key, photon, DRAW_POSITION + 1) * depth
+        bottom, top = params[P_G_BOTTOM], params[P_G_TOP]
+        eps = 1e-9 * (top - bottom)
+        z = bottom + (top - bottom) * uniform(key, photon, DRAW_START_Z)
+        z = min(max(z, bottom + eps), top - eps)
+        cos_t = 1.0 - 2.0 * uniform(key, photon, DRAW_DIRECTION)
+        phi = 2.0 * np.pi * uniform(key, photon, DRAW_DIRECTION + 1)
+        sin_t = np.sqrt(max(0.0, 1.0 - cos_t * cos_t))
+        return x, y, z, sin_t * np.cos(phi), sin_t * np.sin(phi), cos_t, GUIDE
     for k in range(POSITION_TRIES):
         x = uniform(key, photon, DRAW_POSITION + 2 * k) * width
         y = uniform(key, photon, DRAW_POSITION + 2 * k + 1) * depth
-        if not (window_sensor and u0 <= x <= u1 and v0 <= y <= v1):
+        if not _on_window_sensor(params, x, y):
             break
+    z0 = params[P_START_Z]
     if source == 0:  # parallel beam along +z
-        return x, y, START_Z, 0.0, 0.0, 1.0
+        return x, y, z0, 0.0, 0.0, 1.0, LOW
     u = uniform(key, photon, DRAW_DIRECTION)
     v = uniform(key, photon, DRAW_DIRECTION + 1)
     # 1 - u lies in (0, 1]: no photon starts parallel to the window.
@@ -98,20 +123,18 @@ def start_photon(width, depth, source, window_sensor, u0, u1, v0, v1, key, photo
         cos_t = np.sqrt(1.0 - u)
     sin_t = np.sqrt(max(0.0, 1.0 - cos_t * cos_t))
     phi = 2.0 * np.pi * v
-    return x, y, START_Z, sin_t * np.cos(phi), sin_t * np.sin(phi), cos_t
+    return x, y, z0, sin_t * np.cos(phi), sin_t * np.sin(phi), cos_t, LOW
 
 
 @njit(cache=True)
 def sample_photons(params, key, first, n):
-    """Origins (n, 3) and unit directions (n, 3) of photons first .. first+n-1."""
+    """Origins (n, 3), unit directions (n, 3) and regions (n,) of photons first .. first+n-1."""
     origins = np.empty((n, 3))
     dirs = np.empty((n, 3))
-    width, depth, source = params[P_WIDTH], params[P_DEPTH], int(params[P_SOURCE])
-    window_sensor = int(params[P_FACE]) == WINDOW
-    u0, u1, v0, v1 = params[P_U0], params[P_U1], params[P_V0], params[P_V1]
+    regions = np.empty(n, dtype=np.int8)
     for i in range(n):
-        ox, oy, oz, dx, dy, dz = start_photon(width, depth, source, window_sensor,
-                                              u0, u1, v0, v1, key, first + i)
+        ox, oy, oz, dx, dy, dz, region = start_photon(params, key, first + i)
         origins[i, 0], origins[i, 1], origins[i, 2] = ox, oy, oz
         dirs[i, 0], dirs[i, 1], dirs[i, 2] = dx, dy, dz
-    return origins, dirs
+        regions[i] = region
+    return origins, dirs, regions

@@ -30,7 +30,8 @@ def add_args(p: argparse.ArgumentParser) -> None:
 
 
 def run(args) -> int:
-    from pipeline.design import load_design
+    from pipeline.cli.progress import trace_progress
+    from pipeline.design import check_reflector_clear, load_design
     from pipeline.errors import InputError
     from pipeline.surface_io import Heightfield, load_surface
 
@@ -52,31 +53,36 @@ def run(args) -> int:
 
         mesh = load_reflector_mesh(args.mesh)
         source = args.mesh
+        check_reflector_clear(design, float(mesh.vertices[:, 2].min()), args.mesh)
         hf = None
     else:
         if args.surface:
             hf = load_surface(args.surface, box.width, box.depth, box.height)
             source = args.surface
+            check_reflector_clear(design, float(hf.z.min()), args.surface, "z")
         else:
             if not 0.0 < args.flat <= box.height:
                 raise InputError("command line", "--flat",
                                  f"must lie in (0, {box.height:g}] mm (box.height), got {args.flat:g}")
+            check_reflector_clear(design, args.flat, "command line", "--flat")
             hf = Heightfield.flat(box.width, box.depth, args.flat)
             source = f"flat z = {args.flat:g} mm"
         mesh = None
 
     if engine == "kernel":
-        from pipeline.trace.kernel import trace_heightfield
+        from pipeline.trace.kernel import BATCH, trace_heightfield
 
-        result = trace_heightfield(scene, hf, args.photons, args.seed)
+        with trace_progress(args.photons, f"{design.name} (kernel)", BATCH) as progress:
+            result = trace_heightfield(scene, hf, args.photons, args.seed, progress=progress)
     else:
-        from pipeline.trace.mesh import MeshScene, trace_mesh
+        from pipeline.trace.mesh import BATCH, MeshScene, trace_mesh
         from pipeline.trace.surface_mesh import heightfield_triangles
 
         mesh_scene = (MeshScene.from_trimesh(mesh) if mesh is not None
                       else MeshScene(*heightfield_triangles(hf)))
         try:
-            result = trace_mesh(scene, mesh_scene, args.photons, args.seed)
+            with trace_progress(args.photons, f"{design.name} (mesh)", BATCH) as progress:
+                result = trace_mesh(scene, mesh_scene, args.photons, args.seed, progress=progress)
         finally:
             mesh_scene.close()
 
@@ -92,12 +98,24 @@ def run(args) -> int:
 def summary(r: dict, design) -> str:
     """A human-readable summary of a trace result dict."""
     n = r["photons"]
-    pct = lambda k: f"{100.0 * r[k] / n:.2f} %"
+    pct = lambda v: f"{100.0 * v / n:.2f} %"
+    faces = ", ".join(sorted({s.face for s in design.sensors}))
+    count = f"{len(design.sensors)} sensors" if len(design.sensors) > 1 else "sensor"
     lines = [
-        f"{design.name}: {design.source.kind} source, sensor on {design.sensor.face}, reflector {r['reflector']}",
+        f"{design.name}: {design.source.kind} source, {count} on {faces}, reflector {r['reflector']}",
         f"  efficiency  {r['efficiency']:.5f} +- {r['stderr']:.5f}  ({r['detected']} of {n} photons, engine {r['engine']}, seed {r['seed']})",
-        f"  lost        absorbed {pct('absorbed')}, reflection limit {pct('lost_limit')}, escaped {pct('escaped')}",
-        f"  traced      {r['segments']} segments in {r['seconds']:.2f} s "
-        f"({r['segments'] / max(r['seconds'], 1e-9) / 1e6:.1f} M segments/s)",
     ]
+    f = r.get("fates")
+    if f:
+        by = f["detected"]["by_sensor"]
+        if len(by) > 1:
+            lines.append("  by sensor   " + ", ".join(f"[{k}] {pct(v)}" for k, v in enumerate(by)))
+        esc, ab = f["escaped"], f["absorbed"]
+        lines.append(f"  escaped     window {pct(esc['window'])}, gaps {pct(esc['gap'])}")
+        lines.append(f"  absorbed    reflector {pct(ab['reflector'])}, walls {pct(ab['walls'])}, window "
+                     f"{pct(ab['window'])}, sensors {pct(ab['sensors'])}, guide {pct(ab['guide'])}")
+        lines.append(f"  lost        at the cap of {design.optics.max_reflections} reflections "
+                     f"{pct(f['lost_at_cap'])}")
+    lines.append(f"  traced      {r['segments']} segments in {r['seconds']:.2f} s "
+                 f"({r['segments'] / max(r['seconds'], 1e-9) / 1e6:.1f} M segments/s)")
     return "\n".join(lines)

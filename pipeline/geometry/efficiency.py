@@ -17,6 +17,9 @@ log = logging.getLogger(__name__)
 def compare_efficiency(design, optimised, smoothed, photons: int, seed: int) -> dict:
     """{"photons", "seed", "optimised": {...}, "smoothed": {...}, "difference"} or {"skipped": why}.
 
+    Each of "optimised" and "smoothed" holds efficiency, stderr, photons and
+    fates (where every photon went, `pipeline.trace.result.Fates.to_dict`).
+
     optimised, smoothed : Heightfield
     """
     if photons <= 0:
@@ -31,7 +34,8 @@ def compare_efficiency(design, optimised, smoothed, photons: int, seed: int) -> 
     out = {"photons": int(photons), "seed": int(seed), "tracer": "pipeline.trace.kernel.trace_heightfield"}
     for name, hf in (("optimised", optimised), ("smoothed", smoothed)):
         r = trace_heightfield(scene, hf, photons=photons, seed=seed)
-        out[name] = {"efficiency": float(r.efficiency), "stderr": float(r.stderr), "photons": int(r.photons)}
+        out[name] = {"efficiency": float(r.efficiency), "stderr": float(r.stderr), "photons": int(r.photons),
+                     "fates": r.fates.to_dict()}
     a, b = out["optimised"], out["smoothed"]
     diff = b["efficiency"] - a["efficiency"]
     sigma = (a["stderr"] ** 2 + b["stderr"] ** 2) ** 0.5

@@ -192,29 +192,32 @@ class SmoothingResult:
 def sensor_floors(design, hf: Heightfield) -> tuple:
     """Rectangles where the surface must stay at or above a wall sensor's top edge.
 
-    Only where the input heightfield itself clears the sensor along that wall
-    (a design whose optimum covers the sensor is not ours to change).
+    One per wall sensor, and only where the input heightfield itself clears
+    that sensor along its wall (a design whose optimum covers a sensor is not
+    ours to change).
     """
-    s = design.sensor
-    if s.face == "window":
-        return ()
-    (cu, cv), (su, sv) = s.center, s.size
-    u0, u1, z_top = cu - su / 2, cu + su / 2, cv + sv / 2
+    out = []
     w, d = design.box.width, design.box.depth
-    if s.face in ("x0", "x1"):
-        i = 0 if s.face == "x0" else -1
-        line, nodes = hf.z[:, i], hf.y
-        xs = (0.0, 0.0) if s.face == "x0" else (w, w)
-        rect = (xs[0], xs[1], u0, u1)
-    else:
-        j = 0 if s.face == "y0" else -1
-        line, nodes = hf.z[j, :], hf.x
-        ys = (0.0, 0.0) if s.face == "y0" else (d, d)
-        rect = (u0, u1, ys[0], ys[1])
-    u = np.linspace(u0, u1, 64)
-    if np.interp(u, nodes, line).min() < z_top - 1e-9:
-        return ()
-    return (rect + (float(z_top),),)
+    for s in design.sensors:
+        if s.face == "window":
+            continue
+        (cu, cv), (su, sv) = s.center, s.size
+        u0, u1, z_top = cu - su / 2, cu + su / 2, cv + sv / 2
+        if s.face in ("x0", "x1"):
+            i = 0 if s.face == "x0" else -1
+            line, nodes = hf.z[:, i], hf.y
+            xs = (0.0, 0.0) if s.face == "x0" else (w, w)
+            rect = (xs[0], xs[1], u0, u1)
+        else:
+            j = 0 if s.face == "y0" else -1
+            line, nodes = hf.z[j, :], hf.x
+            ys = (0.0, 0.0) if s.face == "y0" else (d, d)
+            rect = (u0, u1, ys[0], ys[1])
+        u = np.linspace(u0, u1, 64)
+        if np.interp(u, nodes, line).min() < z_top - 1e-9:
+            continue
+        out.append(rect + (float(z_top),))
+    return tuple(out)
 
 
 def refine_nodes(nodes, factor: int) -> np.ndarray:

@@ -170,6 +170,9 @@ def build_part(design, hf: Heightfield, source: str = "<surface>") -> Part:
     g, box = design.geometry, design.box
     W, D, H = box.width, box.depth, box.height
     hf = validate_heightfield(hf, W, D, H, source)
+    from pipeline.design import check_reflector_clear
+
+    check_reflector_clear(design, float(hf.z.min()), source, "z")
     timings = {}
     t0 = time.perf_counter()
     sm = smooth_heightfield(hf, g.smoothing_tolerance, H, sensor_floors(design, hf), g.smoothing_max,

@@ -45,20 +45,25 @@ class ReportSettings:
 
 
 def sensor_rect(design):
-    """(face, (u0, u1, v0, v1)) of the design's sensor."""
-    (cu, cv), (su, sv) = design.sensor.center, design.sensor.size
-    return design.sensor.face, (cu - su / 2, cu + su / 2, cv - sv / 2, cv + sv / 2)
+    """(face, (u0, u1, v0, v1)) of the design's first sensor."""
+    return design.sensor.face, design.sensor.rect
+
+
+def sensor_rects(design) -> list:
+    """(face, (u0, u1, v0, v1)) of every sensor of the design."""
+    return [(s.face, s.rect) for s in design.sensors]
 
 
 def sensor_corners(design) -> np.ndarray:
-    """(4, 3) corners of the sensor rectangle in the box frame, mm."""
-    face, (u0, u1, v0, v1) = sensor_rect(design)
+    """(k, 4, 3) corners of the k sensor rectangles in the box frame, mm."""
     W, D = design.box.width, design.box.depth
-    uv = [(u0, v0), (u1, v0), (u1, v1), (u0, v1)]
     place = {"window": lambda u, v: (u, v, 0.0), "x0": lambda u, v: (0.0, u, v),
              "x1": lambda u, v: (W, u, v), "y0": lambda u, v: (u, 0.0, v),
-             "y1": lambda u, v: (u, D, v)}[face]
-    return np.array([place(u, v) for u, v in uv])
+             "y1": lambda u, v: (u, D, v)}
+    out = []
+    for face, (u0, u1, v0, v1) in sensor_rects(design):
+        out.append([place[face](u, v) for u, v in ((u0, v0), (u1, v0), (u1, v1), (u0, v1))])
+    return np.array(out, dtype=np.float64)
 
 
 def initial_best(design, photons: int):
@@ -108,6 +113,7 @@ def build_report(design, run_dir, settings: ReportSettings | None = None) -> Pat
     InputError
         The folder is missing, holds none of the artifacts, or one is unreadable.
     """
+    from pipeline.trace.interaction import DETECTED
     from pipeline.trace.kernel import trace_heightfield, trace_paths
     from pipeline.trace.scene import Scene
 
@@ -127,8 +133,7 @@ def build_report(design, run_dir, settings: ReportSettings | None = None) -> Pat
 
     hf = run.surface
     if hf is not None:
-        sensor = sensor_rect(design)
-        figures.height_map(hf, folder / "surface-map.png", sensor=sensor)
+        figures.height_map(hf, folder / "surface-map.png", sensor=sensor_rects(design))
         figures.surface_3d(hf, folder / "surface-3d.png", design.box.height)
         made["surface-map"], made["surface-3d"] = "surface-map.png", "surface-3d.png"
 
@@ -160,7 +165,15 @@ def build_report(design, run_dir, settings: ReportSettings | None = None) -> Pat
                                                                      weights=r.histogram))
                                 if r.histogram.sum() else None}
 
+        series = {f"kernel, optimised surface ({r.photons} photons)": r.fates.to_dict()}
+        if run.verify and isinstance(run.verify.get("fates"), dict):
+            series[f"mesh engine, exported part ({run.verify.get('photons')} photons)"] = run.verify["fates"]
+        figures.where_the_light_goes(series, folder / "fates.png")
+        made["fates"] = "fates.png"
+        stats["fates"] = r.fates.to_dict()
+
         paths = trace_paths(scene, hf, s.paths, s.seed + s.repeats + 1)
+        paths = [(pts, code >= DETECTED) for pts, code in paths]
         figures.photon_paths(paths, hf, design.box, sensor_corners(design), folder / "paths.png")
         made["paths"] = "paths.png"
 
@@ -172,9 +185,10 @@ def build_report(design, run_dir, settings: ReportSettings | None = None) -> Pat
 
 def render(design, run: RunFiles, made: dict, stats: dict, notes: list) -> str:
     """report.md's text."""
+    sensors = ", ".join(f"`{s.face}` ({s.size[0]:g} x {s.size[1]:g} mm)" for s in design.sensors)
     L = [f"# Run report: {design.name}", "",
          f"Design `{design.path}`: box {design.box.width:g} x {design.box.depth:g} x {design.box.height:g} mm, "
-         f"sensor on `{design.sensor.face}` ({design.sensor.size[0]:g} x {design.sensor.size[1]:g} mm), "
+         f"{'sensors' if len(design.sensors) > 1 else 'sensor'} on {sensors}, "
          f"{design.source.kind} source, up to {design.optics.max_reflections} reflections.", ""]
     L += ["## Results", "", "| quantity | value |", "|---|---|"]
     sj = run.surface_json
@@ -210,6 +224,17 @@ def render(design, run: RunFiles, made: dict, stats: dict, notes: list) -> str:
         st = stats["reflections"]
         L.append(f"| mean reflections before detection ({st['photons']} photons) | "
                  f"{st['mean_reflections']:.2f} |")
+    if "fates" in stats:
+        f = stats["fates"]
+        n = max(f["photons"], 1)
+        pct = lambda x: f"{100.0 * x / n:.2f} %"
+        by = ", ".join(pct(x) for x in f["detected"]["by_sensor"])
+        L.append(f"| where the light goes (kernel, {f['photons']} photons) | detected {pct(f['detected']['total'])}"
+                 f" (by sensor: {by}); escaped window {pct(f['escaped']['window'])}, gaps "
+                 f"{pct(f['escaped']['gap'])}; absorbed reflector {pct(f['absorbed']['reflector'])}, walls "
+                 f"{pct(f['absorbed']['walls'])}, window {pct(f['absorbed']['window'])}, sensors "
+                 f"{pct(f['absorbed']['sensors'])}, guide {pct(f['absorbed']['guide'])}; lost at the cap "
+                 f"{pct(f['lost_at_cap'])} |")
     if v and v.get("checks"):
         L += ["", "## Verification checks", "", "| check | value | limit | result |", "|---|---|---|---|"]
         for name, ch in v["checks"].items():
@@ -223,6 +248,8 @@ def render(design, run: RunFiles, made: dict, stats: dict, notes: list) -> str:
         "histoefficiency": "Efficiency of the same surface over repeated measurements with different "
                            "seeds, against the binomial expectation.",
         "reflections": "Reflections before detection.",
+        "fates": "Where the light goes: the fate of every photon (detected, escaped, absorbed where, lost at "
+                 "the reflection cap), on the optimised surface and, when verified, on the exported part.",
         "paths": "A few photon paths in the box.",
     }
     L += ["", "## Figures", ""]

@@ -46,7 +46,7 @@ def convergence(history: dict, path, claim: dict | None = None) -> None:
 
 
 def height_map(hf, path, title: str = "optimised heightfield", sensor=None) -> None:
-    """Heights z(x, y) as a colour map, mm."""
+    """Heights z(x, y) as a colour map, mm; `sensor`: one (face, rect) or a list of them."""
     fig = _figure(6.4, 4.8)
     ax = fig.add_subplot()
     m = ax.pcolormesh(hf.x, hf.y, hf.z, shading="gouraud", cmap="viridis")
@@ -62,9 +62,12 @@ def height_map(hf, path, title: str = "optimised heightfield", sensor=None) -> N
 
 
 def _draw_sensor_2d(ax, sensor) -> None:
-    face, (u0, u1, v0, v1) = sensor
-    if face == "window":
-        ax.plot([u0, u1, u1, u0, u0], [v0, v0, v1, v1, v0], color="r", lw=1.2, label="sensor")
+    sensors = [sensor] if isinstance(sensor[0], str) else list(sensor)
+    label = "sensor"
+    for face, (u0, u1, v0, v1) in sensors:
+        if face == "window":
+            ax.plot([u0, u1, u1, u0, u0], [v0, v0, v1, v1, v0], color="r", lw=1.2, label=label)
+            label = None
 
 
 def surface_3d(hf, path, height: float, title: str = "optimised heightfield (3D)") -> None:
@@ -158,7 +161,11 @@ def reflections_histogram(hist: np.ndarray, path, mesh_hist=None) -> None:
 
 
 def photon_paths(paths: list, hf, box, sensor_corners: np.ndarray, path) -> None:
-    """A few photon paths in the box: detected green, others grey; the surface as a mesh."""
+    """A few photon paths in the box: detected green, others grey; the surface as a mesh.
+
+    paths : list of ((m, 3) points, detected: bool)
+    sensor_corners : (4, 3) corners of one sensor, or (k, 4, 3) of several
+    """
     import mpl_toolkits.mplot3d  # noqa: F401
 
     W, D, H = box.width, box.depth, box.height
@@ -173,11 +180,13 @@ def photon_paths(paths: list, hf, box, sensor_corners: np.ndarray, path) -> None
         ax.plot([x0, x1], [y0, y1], [H, H], color="k", lw=0.4, ls=":")
     for x, y in ((0, 0), (W, 0), (W, D), (0, D)):
         ax.plot([x, x], [y, y], [0, H], color="k", lw=0.4, ls=":")
-    c = np.vstack([sensor_corners, sensor_corners[:1]])
-    ax.plot(c[:, 0], c[:, 1], c[:, 2], color="r", lw=2, label="sensor")
+    corners = np.asarray(sensor_corners, dtype=np.float64).reshape(-1, 4, 3)
+    for k, quad in enumerate(corners):
+        c = np.vstack([quad, quad[:1]])
+        ax.plot(c[:, 0], c[:, 1], c[:, 2], color="r", lw=2, label="sensor" if k == 0 else None)
     detected = 0
     for pts, outcome in paths:
-        ok = outcome == 0
+        ok = bool(outcome)
         detected += ok
         ax.plot(pts[:, 0], pts[:, 1], pts[:, 2], color="C2" if ok else "0.3",
                 lw=0.9 if ok else 0.6, alpha=0.9 if ok else 0.5)
@@ -187,4 +196,49 @@ def photon_paths(paths: list, hf, box, sensor_corners: np.ndarray, path) -> None
     ax.set_zlim(0, H)
     ax.set_title(f"{len(paths)} photon paths ({detected} detected, green)")
     ax.legend(loc="upper left")
+    _save(fig, path)
+
+
+#: Fates in the order drawn, with the label of each bar.
+FATE_BARS = (("detected", "detected"), ("escaped.window", "escaped: window"), ("escaped.gap", "escaped: gaps"),
+             ("absorbed.reflector", "absorbed: reflector"), ("absorbed.walls", "absorbed: walls"),
+             ("absorbed.window", "absorbed: window"), ("absorbed.sensors", "absorbed: sensors"),
+             ("absorbed.guide", "absorbed: guide"), ("lost_at_cap", "lost at the cap"))
+
+
+def _fate_value(fates: dict, key: str) -> int:
+    if key == "detected":
+        return int(fates["detected"]["total"])
+    if "." in key:
+        group, name = key.split(".")
+        return int(fates[group][name])
+    return int(fates[key])
+
+
+def where_the_light_goes(series: dict, path) -> None:
+    """Where every photon ends, as fractions: one bar group per fate, one bar per series.
+
+    series : {label: fates dict (`Fates.to_dict`)}, e.g. the kernel on the
+        surface and the mesh engine on the exported part.
+    """
+    fig = _figure(7.2, 4.4)
+    ax = fig.add_subplot()
+    keys = [k for k, _ in FATE_BARS]
+    labels = [name for _, name in FATE_BARS]
+    width = 0.8 / max(len(series), 1)
+    for j, (label, fates) in enumerate(series.items()):
+        n = max(int(fates["photons"]), 1)
+        frac = np.array([_fate_value(fates, k) / n for k in keys])
+        x = np.arange(len(keys)) + (j - (len(series) - 1) / 2) * width
+        ax.barh(x, frac, height=width, color=f"C{j}", label=label)
+        for xi, f in zip(x, frac):
+            if f > 0:
+                ax.text(f, xi, f" {100 * f:.2f} %", va="center", fontsize=7)
+    ax.set_yticks(np.arange(len(keys)), labels)
+    ax.invert_yaxis()
+    ax.set_xlabel("fraction of the photons")
+    ax.set_xlim(0, 1.15)
+    ax.set_title("where the light goes")
+    ax.legend(loc="lower right")
+    ax.grid(alpha=0.3, axis="x")
     _save(fig, path)

@@ -70,6 +70,7 @@ def verify_document(design, path, fmt: str, mesh, result, claims: dict, checks: 
         "absorbed": int(result.absorbed),
         "lost_limit": int(result.lost_limit),
         "escaped": int(result.escaped),
+        "fates": result.fates.to_dict() if result.fates is not None else None,
         "histogram": [int(h) for h in result.histogram],
         "claimed_efficiency": c.get("efficiency"),
         "claimed_stderr": c.get("stderr"),

@@ -151,6 +151,9 @@ def verify(design, mesh_path, photons: int | None = None, seed: int | None = Non
     mesh, fmt = load_part(path, v.step_tolerance)
     if not np.all(np.isfinite(mesh.vertices)):
         raise InputError(str(path), None, "vertices contain NaN or infinite coordinates")
+    from pipeline.design import check_reflector_clear
+
+    check_reflector_clear(design, float(mesh.vertices[:, 2].min()), str(path))
     claims = find_claims(folder, Path(claim) if claim is not None else None)
     timings["load_s"] = time.perf_counter() - t0
 

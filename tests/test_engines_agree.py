@@ -1,8 +1,10 @@
 """The kernel and the Embree mesh engine agree on the same surfaces.
 
-They share the photon stream but no intersection code; agreement within
-3 combined standard errors is the contract, and since the photons are the
-same, the paired difference is in fact much smaller.
+They share the photon stream and the physics (`pipeline.trace.interaction`)
+but no intersection code; agreement within 3 combined standard errors is the
+contract, and since the photons are the same, the paired difference is in
+fact much smaller: photon by photon, the fates agree to a few in 10^4 (the
+mesh engine refines Embree's float32 hits in float64).
 """
 
 from __future__ import annotations
@@ -12,8 +14,10 @@ import pytest
 import trimesh
 
 from pipeline.surface_io import Heightfield
+from pipeline.trace import kernel, mesh
 from pipeline.trace.kernel import trace_heightfield
 from pipeline.trace.mesh import MeshScene, trace_mesh
+from pipeline.trace.scene import SceneGuide, SceneSensor
 from pipeline.trace.surface_mesh import heightfield_mesh, heightfield_triangles
 
 from helpers import antenna_scene, arapuca_scene, paraboloid, random_smooth
@@ -86,3 +90,40 @@ def test_mesh_engine_reads_an_exported_stl(tmp_path):
     ms = MeshScene.from_trimesh(mesh)
     r = trace_mesh(antenna_scene("parallel"), ms, 5_000, seed=1)
     assert r.efficiency > 0.98
+
+
+DICHROIC = dict(window="dichroic", transmission=((0.0, 0.84), (23.99, 0.85), (35.09, 0.02), (90.0, 0.02)),
+                medium_index=1.23)
+SENSORS = (SceneSensor("x0", (37.0, 43.0, 4.5, 10.5), 0.4, 0.2), SceneSensor("y1", (20.0, 26.0, 2.0, 8.0), 0.5),
+           SceneSensor("window", (60.0, 66.0, 30.0, 36.0), 0.7))
+LOSSY = dict(sensors=SENSORS, max_reflections=200, r_reflector=0.98, r_walls=0.97, r_window=0.99)
+GUIDE = SceneGuide(2.0, 5.5, 1.58, 3000.0)
+FEATURES = {
+    "several sensors, PDE and reflectivity": dict(LOSSY),
+    "diffuse reflector, walls and window": dict(LOSSY, diffuse_reflector=0.3, diffuse_walls=0.5, diffuse_window=0.2),
+    "dichroic window": dict(LOSSY, **DICHROIC),
+    "guide, emission inside it": dict(LOSSY, source="guide", guide=GUIDE, **DICHROIC),
+    "guide, window source, diffuse walls": dict(LOSSY, source="lambertian", medium_index=1.23,
+                                                guide=SceneGuide(2.0, 5.5, 1.58, 300.0), diffuse_walls=0.5),
+}
+
+
+@pytest.mark.parametrize("feature", sorted(FEATURES))
+def test_engines_give_the_same_fate_to_each_photon(feature):
+    # Same photons, so compare them one by one.  Measured on 100,000 photons per
+    # feature (seed 5): 0 or 1 differ, each a ray grazing a ridge of the reflector
+    # within the 1e-4 mm offset of Embree's query ray (the kernel, exact, sees the
+    # graze; the query ray passes beside it).  Allowed: 2 in 10,000.
+    scene = arapuca_scene("isotropic").replace(**FEATURES[feature])
+    hf = random_smooth(3)
+    hf = Heightfield(hf.x, hf.y, np.clip(hf.z, 6.0, 15.0))   # clear of the guide
+    n = 10_000
+    a = kernel.photon_fates(scene, hf, n, 5)
+    ms = MeshScene(*heightfield_triangles(hf))
+    try:
+        b = mesh.photon_fates(scene, ms, n, 5)
+    finally:
+        ms.close()
+    differ = np.flatnonzero(a[0] != b[0])
+    assert differ.size <= 2, f"photons {differ[:10]}: kernel {a[0][differ[:10]]}, mesh {b[0][differ[:10]]}"
+    assert np.count_nonzero(a[2] != b[2]) <= 2   # and the same number of segments

@@ -227,10 +227,15 @@ def _refine(corners, normals, around_start, around, ox, oy, oz, dx, dy, dz, prim
     return best_t, best
 
 
-@njit(cache=True, parallel=True, error_model="numpy")
-def _advance(params, key, first, o, d, offset, from_prim, slot, nref, nseg, nsens, region, prim,
-             corners, normals, around_start, around, outcome, nref_out, nseg_out, keep):
-    """One bounce of every live photon, given Embree's nearest hit of its query ray.
+@njit(cache=True, error_model="numpy")
+def _advance_block(params, key, first, o, d, offset, from_prim, slot, nref, nseg, nsens, region, prim,
+                   corners, normals, around_start, around, outcome, nref_out, nseg_out, keep, lo, hi):
+    """One bounce of live photons lo .. hi-1, given Embree's nearest hit of each one's query ray.
+
+    A serial loop, called once per block of photons from the parallel
+    `_advance`: inside a prange body numba reference-counts (atomically, from
+    both threads) every array passed to the physics on every photon, which
+    made a bounce ten times slower; per block it costs nothing.
 
     Refines Embree's hit exactly (`_refine`), finds the nearest analytic
     plane (walls, and the window or guide faces bounding the photon's
@@ -245,7 +250,7 @@ def _advance(params, key, first, o, d, offset, from_prim, slot, nref, nseg, nsen
     has_guide = params[P_GUIDE] > 0.0
     g_bottom, g_top = params[P_G_BOTTOM], params[P_G_TOP]
     top_region = HIGH if has_guide else LOW
-    for q in prange(o.shape[0]):
+    for q in range(lo, hi):
         ox, oy, oz = o[q, 0], o[q, 1], o[q, 2]
         dx, dy, dz = d[q, 0], d[q, 1], d[q, 2]
         reg = region[q]
@@ -322,6 +327,28 @@ def _advance(params, key, first, o, d, offset, from_prim, slot, nref, nseg, nsen
         keep[q] = True
 
 
+#: Photons per block of the parallel bounce.
+PHOTONS_PER_TASK = 256
+
+
+@njit(cache=True, parallel=True)
+def _advance(params, key, first, o, d, offset, from_prim, slot, nref, nseg, nsens, region, prim,
+             corners, normals, around_start, around, outcome, nref_out, nseg_out, keep):
+    """One bounce of every live photon (`_advance_block` over blocks, on every core)."""
+    n = o.shape[0]
+    for blk in prange((n + PHOTONS_PER_TASK - 1) // PHOTONS_PER_TASK):
+        lo = blk * PHOTONS_PER_TASK
+        _advance_block(params, key, first, o, d, offset, from_prim, slot, nref, nseg, nsens, region, prim,
+                       corners, normals, around_start, around, outcome, nref_out, nseg_out, keep,
+                       lo, min(n, lo + PHOTONS_PER_TASK))
+
+
+#: Below this many live photons a bounce runs on one thread: a parallel
+#: launch costs more than their work (the long tail of photons trapped in a
+#: guide makes thousands of such bounces).
+SERIAL_BELOW = 2048
+
+
 def _trace_batch(params, mesh_scene: MeshScene, key, top_region: int, first: int, photons: int):
     """Per-photon fates, reflections and segments of photons first .. first+photons-1."""
     o, d, region = sample_photons(params, key, first, photons)
@@ -344,9 +371,12 @@ def _trace_batch(params, mesh_scene: MeshScene, key, top_region: int, first: int
             if up.any():
                 prim[up] = ms.intersect(o[up] + RELAUNCH_MM * offset[up], d[up])[1]
         keep = np.empty(slot.size, dtype=np.bool_)
-        _advance(params, key, first, o, d, offset, from_prim, slot, nref, nseg, nsens, region, prim,
-                 ms.corners, ms.normals, ms.around_start, ms.around, outcome, nref_out, nseg_out,
-                 keep)
+        args = (params, key, first, o, d, offset, from_prim, slot, nref, nseg, nsens, region, prim,
+                ms.corners, ms.normals, ms.around_start, ms.around, outcome, nref_out, nseg_out, keep)
+        if slot.size >= SERIAL_BELOW:
+            _advance(*args)
+        else:
+            _advance_block(*args, 0, slot.size)
         if not keep.all():
             o, d, offset, from_prim, slot = o[keep], d[keep], offset[keep], from_prim[keep], slot[keep]
             region, nref, nseg, nsens = region[keep], nref[keep], nseg[keep], nsens[keep]

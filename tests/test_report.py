@@ -27,7 +27,7 @@ retrace_photons = 3000
 """
 
 FIGURES = ("convergence.png", "surface-map.png", "surface-3d.png", "before-after.png",
-           "histoefficiency.png", "reflections.png", "paths.png")
+           "histoefficiency.png", "reflections.png", "fates.png", "paths.png")
 FAST = ReportSettings(repeats=20, reflections_photons=3000, paths=5)
 
 

@@ -46,6 +46,13 @@ def test_good_part_passes_and_writes_verify_json(good, capsys):
     assert doc["checks"]["overhang"]["supports_allowed"] is True    # shell back: needs supports
     on_disk = json.loads((folder / "verify.json").read_text())
     assert on_disk["efficiency"] == doc["efficiency"]
+    f = doc["fates"]   # where every re-traced photon went
+    assert f["photons"] == doc["photons"] and f["detected"]["total"] == doc["detected"]
+    assert (f["detected"]["total"] + sum(f["escaped"].values()) + sum(f["absorbed"].values())
+            + f["lost_at_cap"]) == doc["photons"]
+    geometry = json.loads((folder / "geometry.json").read_text())["efficiency"]
+    for face in ("optimised", "smoothed"):
+        assert geometry[face]["fates"]["photons"] == geometry[face]["photons"]
 
 
 def test_step_part_passes(good, tmp_path):

@@ -56,7 +56,7 @@ def counting(src: str) -> str:
 
 
 def _arrays(n):
-    return np.empty(n, np.int8), np.empty(n, np.int16), np.empty(n, np.int32)
+    return np.empty(n, np.int16), np.empty(n, np.int32), np.empty(n, np.int32)
 
 
 def ns_per_segment(fn, scene, hf, n: int) -> float:

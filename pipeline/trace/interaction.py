@@ -206,12 +206,12 @@ def interact(params, key, photon, s, sensor, region, hz, seg_len,
         fate ALIVE with the new direction and region, or the photon's fate
         code (nref then the reflections it made).
     """
+    if s < 0:
+        return ESCAPED_GAP, dx, dy, dz, region, nref, nsens
     if region == GUIDE:
         att = params[P_G_ATTENUATION]
         if att < np.inf and uniform(key, photon, event_draw(nseg, J_BULK)) >= np.exp(-seg_len / att):
             return ABSORBED_GUIDE, dx, dy, dz, region, nref, nsens
-    if s < 0:
-        return ESCAPED_GAP, dx, dy, dz, region, nref, nsens
     if WINDOW < s < REFLECTOR and hz > params[P_HEIGHT] + WALL_TOP_SLACK:
         return ESCAPED_GAP, dx, dy, dz, region, nref, nsens  # out over the walls
     max_ref = int(params[P_MAXREF])

@@ -172,15 +172,13 @@ def trace_block(params, xs, ys, lx, ly, wx, wy, bwx, bwy, planes, cmin, cmax, bm
             t0 = T_MIN
             t1 = t_plane
             slab = region == top_region
-            if not slab:
-                pass
-            elif dz != 0.0:
+            if slab and dz != 0.0:
                 idz = 1.0 / dz
                 ta = (zlo - T_SLACK - oz) * idz
                 tb = (zhi + T_SLACK - oz) * idz
                 t0 = max(t0, min(ta, tb))
                 t1 = min(t1, max(ta, tb))
-            elif oz < zlo - T_SLACK or oz > zhi + T_SLACK:
+            elif slab and (oz < zlo - T_SLACK or oz > zhi + T_SLACK):
                 slab = False
             if slab and t0 <= t1:
                 # The entry block, from the entry cell (bucket-table lookup).

@@ -20,17 +20,17 @@ def trace_progress(photons: int, label: str, batch: int):
     if photons <= batch or not console.is_terminal:
         yield None
         return
-    from rich.progress import (BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn,
-                               TimeRemainingColumn)
+    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 
-    with Progress(TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(),
-                  TextColumn("photons, {task.fields[rate]}"), TimeElapsedColumn(), TextColumn("ETA"),
-                  TimeRemainingColumn(), console=console, transient=True) as bar:
-        task = bar.add_task(label, total=photons, rate="-")
+    total = f"{photons / 1e6:.3g} M"
+    with Progress(TextColumn("[bold]{task.description}"), BarColumn(bar_width=20),
+                  TextColumn("{task.fields[count]} photons, {task.fields[rate]}"), TimeElapsedColumn(),
+                  TextColumn("ETA"), TimeRemainingColumn(), console=console, transient=True) as bar:
+        task = bar.add_task(label, total=photons, count=f"0 / {total}", rate="- M/s")
         start = time.perf_counter()
 
         def on_batch(done: int) -> None:
             rate = done / max(time.perf_counter() - start, 1e-9)
-            bar.update(task, completed=done, rate=f"{rate:,.0f} photons/s")
+            bar.update(task, completed=done, count=f"{done / 1e6:.3g} / {total}", rate=f"{rate / 1e6:.2f} M/s")
 
         yield on_batch

@@ -26,12 +26,17 @@ def add_args(p: argparse.ArgumentParser) -> None:
 
 
 def run(args) -> int:
+    from pipeline.cli.progress import trace_progress
     from pipeline.design import load_design
+    from pipeline.trace.mesh import BATCH
     from pipeline.verify.report_json import failure_lines, summary
     from pipeline.verify.stage import verify
 
     design = load_design(args.design)
-    doc = verify(design, args.mesh, args.photons, args.seed, claim=args.claim, out_dir=args.out)
+    photons = args.photons if args.photons is not None else design.verify.photons
+    with trace_progress(photons, f"{design.name} (verify, mesh)", BATCH) as progress:
+        doc = verify(design, args.mesh, args.photons, args.seed, claim=args.claim, out_dir=args.out,
+                     progress=progress)
     if args.json:
         print(json.dumps(doc))
     else:

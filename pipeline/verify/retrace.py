@@ -7,7 +7,7 @@ import numpy as np
 from pipeline.trace.result import TraceResult
 
 
-def retrace(design, mesh, photons: int, seed: int) -> TraceResult:
+def retrace(design, mesh, photons: int, seed: int, progress=None) -> TraceResult:
     """Efficiency of the trap whose reflector is `mesh` (any triangles, box frame, mm).
 
     The whole part is traced (flange, lip and all); the walls and window are
@@ -19,6 +19,6 @@ def retrace(design, mesh, photons: int, seed: int) -> TraceResult:
     scene = Scene.from_design(design)
     ms = MeshScene(np.asarray(mesh.vertices, np.float64), np.asarray(mesh.faces, np.int64))
     try:
-        return trace_mesh(scene, ms, int(photons), int(seed))
+        return trace_mesh(scene, ms, int(photons), int(seed), progress=progress)
     finally:
         ms.close()

@@ -107,7 +107,7 @@ def printability_checks(design, mesh, folder: Path, geometry: dict | None) -> di
 
 def verify(design, mesh_path, photons: int | None = None, seed: int | None = None, *,
            claim: str | Path | None = None, out_dir: str | Path | None = None,
-           write: bool = True) -> dict:
+           write: bool = True, progress=None) -> dict:
     """Re-trace an exported part, check it is printable; return (and write) verify.json.
 
     Parameters
@@ -124,6 +124,8 @@ def verify(design, mesh_path, photons: int | None = None, seed: int | None = Non
         Where verify.json goes (default: next to the mesh).
     write : bool
         Write verify.json (atomically).
+    progress : callable, optional
+        Called with the photons re-traced so far, after each batch.
 
     Returns
     -------
@@ -164,7 +166,7 @@ def verify(design, mesh_path, photons: int | None = None, seed: int | None = Non
     t0 = time.perf_counter()
     from pipeline.verify.retrace import retrace
 
-    result = retrace(design, mesh, photons, seed)
+    result = retrace(design, mesh, photons, seed, progress=progress)
     timings["retrace_s"] = time.perf_counter() - t0
     checks = efficiency_checks(result, claims, v) | checks
 

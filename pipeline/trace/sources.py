@@ -28,8 +28,8 @@ import numpy as np
 from numba import njit
 
 from pipeline.trace.scene import (
-    P_DEPTH, P_G_BOTTOM, P_G_TOP, P_N_SENSORS, P_SENSORS, P_SOURCE, P_START_Z, P_WIDTH,
-    GUIDE, LOW, S_FACE, S_U0, S_U1, S_V0, S_V1, SENSOR_STRIDE, START_Z, WINDOW,  # noqa: F401 (START_Z re-exported)
+    GUIDE, LOW, P_DEPTH, P_G_BOTTOM, P_G_TOP, P_N_SENSORS, P_SENSORS, P_SOURCE, P_START_Z, P_WIDTH,
+    S_FACE, S_U0, S_U1, S_V0, S_V1, SENSOR_STRIDE, WINDOW,
 )
 
 GOLDEN = np.uint64(0x9E3779B97F4A7C15)

@@ -17,7 +17,7 @@ public tracing API, so the same script measures an older checkout
 (``PYTHONPATH=OLD python benchmarks/trace_throughput.py --designs``).
 
     python benchmarks/trace_throughput.py [--kernel-photons N] [--mesh-photons N]
-    python benchmarks/trace_throughput.py --designs [--kernel-photons N] [--repeat R]
+    python benchmarks/trace_throughput.py --designs [--cpu] [--kernel-photons N] [--repeat R]
 """
 
 from __future__ import annotations
@@ -53,6 +53,9 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--designs", action="store_true",
                     help="time the kernel on the committed designs' reference surfaces instead")
+    ap.add_argument("--cpu", action="store_true",
+                    help="with --designs: CPU seconds of this process instead of wall seconds (steadier "
+                         "on a shared machine; with NUMBA_NUM_THREADS=1, the speed of one core)")
     args = ap.parse_args()
     if args.designs:
         return committed_designs(args)
@@ -71,7 +74,8 @@ def main() -> None:
           f"{'segments/s':>12s} {'efficiency':>18s}")
     for name, (scene, hf) in scenes.items():
         trace_heightfield(scene, hf, 1000, args.seed)  # compile / warm
-        k = best_of(lambda: trace_heightfield(scene, hf, args.kernel_photons, args.seed), args.repeat)
+        run = lambda: trace_heightfield(scene, hf, args.kernel_photons, args.seed)  # noqa: E731
+        k = best_of((lambda: _cpu_timed(run)) if args.cpu else run, args.repeat)
         t0 = time.perf_counter()
         ms = MeshScene(*heightfield_triangles(hf))
         build = time.perf_counter() - t0
@@ -88,6 +92,14 @@ def main() -> None:
               f"segments per photon {k.segments / k.photons:.1f}")
 
 
+def _cpu_timed(fn):
+    """Run fn; return its result with .seconds replaced by the CPU seconds it took."""
+    t0 = time.process_time()
+    r = fn()
+    r.seconds = time.process_time() - t0
+    return r
+
+
 def committed_designs(args) -> None:
     """The kernel on each committed design's reference surface: photons/s and segments/s."""
     from pipeline.design import load_design
@@ -98,7 +110,8 @@ def committed_designs(args) -> None:
     print(f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cpus, "
           f"numba threads {numba.get_num_threads()}, python {platform.python_version()}, "
           f"load {os.getloadavg()[0]:.2f}")
-    print(f"{'design':18s} {'photons':>9s} {'seconds':>8s} {'photons/s':>12s} {'segments/s':>12s} "
+    clock = "CPU seconds" if args.cpu else "seconds"
+    print(f"{'design':18s} {'photons':>9s} {clock:>8s} {'photons/s':>12s} {'segments/s':>12s} "
           f"{'efficiency':>18s}")
     for path in sorted(root.glob("*.toml")):
         ref = path.with_suffix("") / "surface.npz"
@@ -108,7 +121,8 @@ def committed_designs(args) -> None:
         hf = load_surface(ref, design.box.width, design.box.depth, design.box.height)
         scene = Scene.from_design(design)
         trace_heightfield(scene, hf, 1000, args.seed)  # compile / warm
-        k = best_of(lambda: trace_heightfield(scene, hf, args.kernel_photons, args.seed), args.repeat)
+        run = lambda: trace_heightfield(scene, hf, args.kernel_photons, args.seed)  # noqa: E731
+        k = best_of((lambda: _cpu_timed(run)) if args.cpu else run, args.repeat)
         print(f"{design.name:18s} {k.photons:9d} {k.seconds:8.3f} {k.photons / k.seconds:12.4g} "
               f"{k.segments / k.seconds:12.4g} {k.efficiency:8.4f} +- {k.stderr:.4f}")
 

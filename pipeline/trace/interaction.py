@@ -11,10 +11,18 @@ kernel (`pipeline.trace.kernel`) and the Embree mesh engine
 (`pipeline.trace.mesh`) both call it, so they cannot disagree on physics;
 only on geometry.
 
-Every function here takes scalars (and the scene's params vector), is
-inlined into the engines' loops, and draws its random numbers from the
-shared counter-based stream (`pipeline.trace.sources`), so two engines that
-find the same hits make the same draws.
+`interact` and the helpers it calls take scalars only -- the scene's
+constants arrive as one tuple of floats, `physics(params)`, built once per
+block of photons -- because numba reference-counts (atomically) every array
+an inlined function touches, and per hit that cost more than the physics
+(measured: reading the params vector inside `interact` cost 5 to 20 ns a
+segment, a quarter of the kernel's time).  The two lookups that need the
+scene's tables, `sensor_at` (which sensor holds a point) and
+`window_transmission` (the dichroic's T at an angle), take the params vector
+and are called only for hits that need them (`face_has_sensor`,
+`is_dichroic_window`).  Everything draws its random numbers from the shared
+counter-based stream (`pipeline.trace.sources`), so two engines that find the
+same hits make the same draws.
 
 Conventions: directions are unit vectors; a normal passed in faces the
 incoming photon (``d . n < 0``), i.e. it points back into the medium the
@@ -62,6 +70,41 @@ J_SENSOR = 5    # detection at a sensor hit after the photon's first
 WALL_TOP_SLACK = 1e-6
 RAD_TO_DEG = 180.0 / np.pi
 
+# ---- the scene's scalar constants, as the tuple `physics(params)` ------------
+PH_HEIGHT, PH_MAXREF = 0, 1
+PH_R_REFLECTOR, PH_R_WALLS, PH_R_WINDOW = 2, 3, 4
+PH_D_REFLECTOR, PH_D_WALLS, PH_D_WINDOW = 5, 6, 7
+PH_MEDIUM_INDEX, PH_G_INDEX, PH_G_ATTENUATION = 8, 9, 10
+PH_DICHROIC, PH_SENSOR_FACES = 11, 12
+
+
+@njit(cache=True, inline="always")
+def physics(params):
+    """The scalars `interact` reads, as a tuple of floats (no reference counts to pay).
+
+    ``PH_SENSOR_FACES`` is a bit mask: bit s set when face s carries a sensor.
+    """
+    mask = 0
+    for k in range(int(params[P_N_SENSORS])):
+        mask |= 1 << int(params[P_SENSORS + SENSOR_STRIDE * k + S_FACE])
+    return (params[P_HEIGHT], params[P_MAXREF],
+            params[P_R_REFLECTOR], params[P_R_WALLS], params[P_R_WINDOW],
+            params[P_D_REFLECTOR], params[P_D_WALLS], params[P_D_WINDOW],
+            params[P_MEDIUM_INDEX], params[P_G_INDEX], params[P_G_ATTENUATION],
+            params[P_WINDOW_KIND], float(mask))
+
+
+@njit(cache=True, inline="always")
+def face_has_sensor(phys, s):
+    """Does surface s carry a sensor (so `sensor_at` must be asked)?"""
+    return WINDOW <= s <= Y1 and (int(phys[PH_SENSOR_FACES]) >> s) & 1 == 1
+
+
+@njit(cache=True, inline="always")
+def is_dichroic_window(phys, s):
+    """Is surface s a dichroic window (so `window_transmission` must be asked)?"""
+    return s == WINDOW and phys[PH_DICHROIC] == 1.0
+
 
 @njit(cache=True, inline="always")
 def event_draw(segment, j):
@@ -97,20 +140,20 @@ def face_uv(s, x, y, z):
 
 @njit(cache=True, inline="always")
 def sensor_at(params, s, x, y, z):
-    """Index of the sensor holding the point (x, y, z) of surface s, or -1.
+    """The sensor holding the point (x, y, z) of surface s: (index, PDE, reflectivity), or (-1, 0, 0).
 
     Sensors on one face do not overlap (the design refuses it), so the first
     match is the only one.
     """
     if s < WINDOW or s > Y1:  # the reflector and the guide's faces carry no sensor
-        return -1
+        return -1, 0.0, 0.0
     fu, fv = face_uv(s, x, y, z)
     for k in range(int(params[P_N_SENSORS])):
         b = P_SENSORS + SENSOR_STRIDE * k
         if (params[b + S_FACE] == s and params[b + S_U0] <= fu <= params[b + S_U1]
                 and params[b + S_V0] <= fv <= params[b + S_V1]):
-            return k
-    return -1
+            return k, params[b + S_EFFICIENCY], params[b + S_REFLECTIVITY]
+    return -1, 0.0, 0.0
 
 
 @njit(cache=True, inline="always")
@@ -161,6 +204,15 @@ def lambertian(nx, ny, nz, u, v):
 
 
 @njit(cache=True, inline="always")
+def window_transmission(params, dx, dy, dz, nx, ny, nz):
+    """The dichroic's transmission for direction d on the window of normal n (facing d).
+
+    The table's T, linear in the angle of incidence acos(-d . n) in degrees.
+    """
+    return transmission(params, -(dx * nx + dy * ny + dz * nz))
+
+
+@njit(cache=True, inline="always")
 def transmission(params, cos_i):
     """The dichroic's transmission at incidence acos(cos_i), linear in the angle (degrees)."""
     base = int(params[P_TABLE])
@@ -176,18 +228,23 @@ def transmission(params, cos_i):
 
 
 @njit(cache=True, inline="always")
-def interact(params, key, photon, s, sensor, region, hz, seg_len,
+def interact(phys, key, photon, s, sensor, sensor_eff, sensor_refl, t_window, region, hz, seg_len,
              dx, dy, dz, nx, ny, nz, nref, nseg, nsens):
     """What happens where photon `photon`'s segment number `nseg` ends.
 
     Parameters
     ----------
-    params : the scene vector (`Scene.params`).
+    phys : tuple of floats
+        `physics(params)`, the scene's constants.
     key, photon : the stream key and the photon id.
     s : int
         Surface hit (`pipeline.trace.scene` ids), or -1: nothing ahead.
-    sensor : int
-        The sensor holding the hit point (`sensor_at`), or -1.
+    sensor, sensor_eff, sensor_refl
+        The sensor holding the hit point, its PDE and reflectivity
+        (`sensor_at`), or -1 (then the others are ignored).
+    t_window : float
+        For a dichroic window hit, its transmission at this photon's angle
+        (`window_transmission`); ignored elsewhere.
     region : int
         LOW, GUIDE or HIGH: where the segment ran.
     hz : float
@@ -209,35 +266,34 @@ def interact(params, key, photon, s, sensor, region, hz, seg_len,
     if s < 0:
         return ESCAPED_GAP, dx, dy, dz, region, nref, nsens
     if region == GUIDE:
-        att = params[P_G_ATTENUATION]
+        att = phys[PH_G_ATTENUATION]
         if att < np.inf and uniform(key, photon, event_draw(nseg, J_BULK)) >= np.exp(-seg_len / att):
             return ABSORBED_GUIDE, dx, dy, dz, region, nref, nsens
-    if WINDOW < s < REFLECTOR and hz > params[P_HEIGHT] + WALL_TOP_SLACK:
-        return ESCAPED_GAP, dx, dy, dz, region, nref, nsens  # out over the walls
-    max_ref = int(params[P_MAXREF])
+    # out over the walls (the height test first: it is almost never true, so the
+    # branch predicts well; the surface kind is random from hit to hit)
+    if hz > phys[PH_HEIGHT] + WALL_TOP_SLACK and WINDOW < s < REFLECTOR:
+        return ESCAPED_GAP, dx, dy, dz, region, nref, nsens
+    max_ref = int(phys[PH_MAXREF])
 
     if sensor >= 0:
-        b = P_SENSORS + SENSOR_STRIDE * sensor
-        eff = params[b + S_EFFICIENCY]
         draw = DRAW_SENSOR if nsens == 0 else event_draw(nseg, J_SENSOR)
         nsens += 1
-        if eff >= 1.0 or uniform(key, photon, draw) < eff:
+        if sensor_eff >= 1.0 or uniform(key, photon, draw) < sensor_eff:
             return DETECTED + sensor, dx, dy, dz, region, nref, nsens
-        refl = params[b + S_REFLECTIVITY]
-        if refl <= 0.0:
+        if sensor_refl <= 0.0:
             return ABSORBED_SENSORS, dx, dy, dz, region, nref, nsens
         nref += 1
         if nref > max_ref:
             return LOST_AT_CAP, dx, dy, dz, region, nref - 1, nsens
-        if refl < 1.0 and uniform(key, photon, DRAW_SURVIVAL + nref) >= refl:
+        if sensor_refl < 1.0 and uniform(key, photon, DRAW_SURVIVAL + nref) >= sensor_refl:
             return ABSORBED_SENSORS, dx, dy, dz, region, nref, nsens
         dx, dy, dz = specular(dx, dy, dz, nx, ny, nz)
         return ALIVE, dx, dy, dz, region, nref, nsens
 
-    cos_i = -(dx * nx + dy * ny + dz * nz)
     if s == GUIDE_BOTTOM or s == GUIDE_TOP:
         # Fresnel: reflect (lossless; counts) or refract into the other medium (does not count)
-        n_guide, n_medium = params[P_G_INDEX], params[P_MEDIUM_INDEX]
+        cos_i = -(dx * nx + dy * ny + dz * nz)
+        n_guide, n_medium = phys[PH_G_INDEX], phys[PH_MEDIUM_INDEX]
         n1 = n_guide if region == GUIDE else n_medium
         n2 = n_medium if region == GUIDE else n_guide
         r, cos_t = fresnel_unpolarised(cos_i, n1, n2)
@@ -257,15 +313,14 @@ def interact(params, key, photon, s, sensor, region, hz, seg_len,
         return ALIVE, dx, dy, dz, region, nref, nsens
 
     if s == REFLECTOR:
-        r, f, absorbed = params[P_R_REFLECTOR], params[P_D_REFLECTOR], ABSORBED_REFLECTOR
+        r, f, absorbed = phys[PH_R_REFLECTOR], phys[PH_D_REFLECTOR], ABSORBED_REFLECTOR
     elif s == WINDOW:
-        if params[P_WINDOW_KIND] == 1.0:  # dichroic: leaves with the table's probability
-            t = transmission(params, cos_i)
-            if t > 0.0 and (t >= 1.0 or uniform(key, photon, event_draw(nseg, J_CHOICE)) < t):
-                return ESCAPED_WINDOW, dx, dy, dz, region, nref, nsens
-        r, f, absorbed = params[P_R_WINDOW], params[P_D_WINDOW], ABSORBED_WINDOW
+        if phys[PH_DICHROIC] == 1.0 and t_window > 0.0 and (
+                t_window >= 1.0 or uniform(key, photon, event_draw(nseg, J_CHOICE)) < t_window):
+            return ESCAPED_WINDOW, dx, dy, dz, region, nref, nsens  # transmitted: leaves the trap
+        r, f, absorbed = phys[PH_R_WINDOW], phys[PH_D_WINDOW], ABSORBED_WINDOW
     else:
-        r, f, absorbed = params[P_R_WALLS], params[P_D_WALLS], ABSORBED_WALLS
+        r, f, absorbed = phys[PH_R_WALLS], phys[PH_D_WALLS], ABSORBED_WALLS
     nref += 1
     if nref > max_ref:
         return LOST_AT_CAP, dx, dy, dz, region, nref - 1, nsens

@@ -35,7 +35,8 @@ from pipeline.trace.grid import (
 )
 from pipeline.trace.batches import batch_ranges
 from pipeline.trace.interaction import (
-    ALIVE, DETECTED, ESCAPED_GAP, interact, plane_normal, region_planes, sensor_at,
+    ALIVE, DETECTED, ESCAPED_GAP, face_has_sensor, interact, is_dichroic_window, physics, plane_normal,
+    region_planes, sensor_at, window_transmission,
 )
 from pipeline.trace.result import TraceResult, Tally
 from pipeline.trace.scene import (
@@ -61,12 +62,10 @@ def _nearest_plane(width, depth, ox, oy, oz, dx, dy, dz, z_below, s_below, z_abo
     Selects rather than branches: the signs of a photon's direction are
     random, and mispredicted branches cost more than the arithmetic.
     """
-    if dz < 0.0:
-        tz, sz = (z_below - oz) / dz, s_below
-    elif dz > 0.0 and s_above >= 0:
-        tz, sz = (z_above - oz) / dz, s_above
-    else:
-        tz, sz = INF, -1
+    # z_above = inf when nothing bounds the region from above (the reflector's region)
+    down = dz < 0.0
+    tz = ((z_below if down else z_above) - oz) / dz if dz != 0.0 else INF
+    sz = s_below if down else s_above
     tx = ((width if dx > 0.0 else 0.0) - ox) / dx if dx != 0.0 else INF
     ty = ((depth if dy > 0.0 else 0.0) - oy) / dy if dy != 0.0 else INF
     sx = X1 if dx > 0.0 else X0
@@ -85,9 +84,9 @@ def trace_block(params, xs, ys, lx, ly, wx, wy, bwx, bwy, planes, cmin, cmax, bm
     The whole bounce loop, heightfield search included, is written out in
     this one function on purpose: numba reference-counts (atomically) every
     array passed to a call, inlined or not, and per segment that cost more
-    than the tracing.  Scalar-only helpers are fine, and so are the shared
-    physics of `pipeline.trace.interaction` (inlined; they take only the
-    params vector, read-only).  This loop finds where each segment ends;
+    than the tracing.  Scalar-only helpers are fine, and so is the shared
+    physics, `pipeline.trace.interaction.interact` (inlined; scalars and the
+    tuple `physics(params)`).  This loop finds where each segment ends;
     `interact` decides what happens there.
 
     The heightfield search walks the ray's xy-projection over BLOCK_CELLS-wide
@@ -125,6 +124,10 @@ def trace_block(params, xs, ys, lx, ly, wx, wy, bwx, bwy, planes, cmin, cmax, bm
     int
         Points recorded into `path` for the last photon.
     """
+    # a private copy: the lookups that take the vector then count references on
+    # it alone, not on one array both threads share
+    params = params.copy()
+    phys = physics(params)
     width, depth = params[P_WIDTH], params[P_DEPTH]
     has_guide = params[P_GUIDE] > 0.0
     g_bottom, g_top = params[P_G_BOTTOM], params[P_G_TOP]
@@ -341,10 +344,15 @@ def trace_block(params, xs, ys, lx, ly, wx, wy, bwx, bwy, planes, cmin, cmax, bm
                 elif s == GUIDE_TOP:
                     hz = g_top
                 nx_, ny_, nz_ = plane_normal(s, dz)
-            sensor = sensor_at(params, s, hx, hy, hz)
+            sensor, eff, refl = -1, 0.0, 0.0
+            if face_has_sensor(phys, s):
+                sensor, eff, refl = sensor_at(params, s, hx, hy, hz)
+            t_window = 0.0
+            if is_dichroic_window(phys, s):
+                t_window = window_transmission(params, dx, dy, dz, nx_, ny_, nz_)
             fate, dx, dy, dz, region, nref, nsens = interact(
-                params, key, photon, s, sensor, region, hz, t, dx, dy, dz, nx_, ny_, nz_,
-                nref, nseg, nsens)
+                phys, key, photon, s, sensor, eff, refl, t_window, region, hz, t, dx, dy, dz,
+                nx_, ny_, nz_, nref, nseg, nsens)
             if rec < n_path and s >= 0 and fate != ESCAPED_GAP:
                 path[rec, 0], path[rec, 1], path[rec, 2] = hx, hy, hz
                 rec += 1

@@ -37,7 +37,10 @@ import numpy as np
 from numba import njit, prange
 
 from pipeline.trace.batches import batch_ranges
-from pipeline.trace.interaction import ALIVE, interact, plane_normal, region_planes, sensor_at
+from pipeline.trace.interaction import (
+    ALIVE, face_has_sensor, interact, is_dichroic_window, physics, plane_normal, region_planes, sensor_at,
+    window_transmission,
+)
 from pipeline.trace.result import TraceResult, Tally
 from pipeline.trace.scene import (
     GUIDE_BOTTOM, GUIDE_TOP, HIGH, LOW, P_DEPTH, P_G_BOTTOM, P_G_TOP, P_GUIDE, P_WIDTH, REFLECTOR,
@@ -246,6 +249,8 @@ def _advance_block(params, key, first, o, d, offset, from_prim, slot, nref, nseg
     the photons still alive and writes the others' fate, reflections and
     segments at their slot (photon id = first + slot).
     """
+    params = params.copy()  # private: reference counts on it stay on this thread
+    phys = physics(params)
     width, depth = params[P_WIDTH], params[P_DEPTH]
     has_guide = params[P_GUIDE] > 0.0
     g_bottom, g_top = params[P_G_BOTTOM], params[P_G_TOP]
@@ -300,9 +305,14 @@ def _advance_block(params, key, first, o, d, offset, from_prim, slot, nref, nseg
                 nx_, ny_, nz_ = -nx_, -ny_, -nz_
         else:
             nx_, ny_, nz_ = plane_normal(s, dz)
-        sensor = sensor_at(params, s, px, py, pz)
+        sensor, eff, refl = -1, 0.0, 0.0
+        if face_has_sensor(phys, s):
+            sensor, eff, refl = sensor_at(params, s, px, py, pz)
+        t_window = 0.0
+        if is_dichroic_window(phys, s):
+            t_window = window_transmission(params, dx, dy, dz, nx_, ny_, nz_)
         fate, dx, dy, dz, reg, n_ref, n_sens = interact(
-            params, key, photon, s, sensor, reg, pz, t, dx, dy, dz, nx_, ny_, nz_,
+            phys, key, photon, s, sensor, eff, refl, t_window, reg, pz, t, dx, dy, dz, nx_, ny_, nz_,
             nref[q], n_seg, nsens[q])
         if fate != ALIVE:
             keep[q] = False

@@ -18,9 +18,8 @@ Embree query starts a hair (`RELAUNCH_MM`) off that surface along its normal,
 or Embree would report the surface the photon sits on.  Embree's answer is
 then refined in float64 (`_refine`): the true ray is intersected with the
 reported triangle's plane, and when the point falls outside that triangle
-(the query ray ran beside the true one), the triangles around it -- and
-around the triangle just left, for a hit closer than the query could see --
-are tested exactly.  So the mesh engine follows the photon the kernel
+(the query ray ran beside the true one), the triangles around it are tested
+exactly.  So the mesh engine follows the photon the kernel
 follows to rounding, and a paired comparison of the two sees geometry, not
 float32.  Long runs go in batches of `BATCH` photons whose counts are summed,
 so memory stays flat.
@@ -127,6 +126,29 @@ class MeshScene:
             list(self._pool.map(run, ranges))
         return t, prim
 
+    def nearest_faces(self, origins32: np.ndarray, dirs32: np.ndarray) -> np.ndarray:
+        """Embree's nearest triangle of each ray (n,) int32, -1 for a miss.
+
+        origins32, dirs32 : (n, 3) float32, C-contiguous (no copies made).
+        """
+        n = len(origins32)
+        prim = np.empty(n, dtype=np.int32)
+        o32 = np.ascontiguousarray(origins32, dtype=np.float32)
+        d32 = np.ascontiguousarray(dirs32, dtype=np.float32)
+
+        def run(lo_hi):
+            lo, hi = lo_hi
+            prim[lo:hi] = self.scene.run(o32[lo:hi], d32[lo:hi])
+
+        step = max(1, min(CHUNK, -(-n // self.threads)))
+        ranges = [(lo, min(n, lo + step)) for lo in range(0, n, step)]
+        if self._pool is None or len(ranges) == 1:
+            for r in ranges:
+                run(r)
+        else:
+            list(self._pool.map(run, ranges))
+        return prim
+
     def close(self) -> None:
         if self._pool is not None:
             self._pool.shutdown(wait=True)
@@ -202,6 +224,13 @@ def _refine(corners, normals, around_start, around, ox, oy, oz, dx, dy, dz, prim
     prim : Embree's triangle (or -1); from_prim : the triangle the photon just
     left (or -1), never hit again (a plane meets a ray leaving it only at its
     start).  Returns (t, triangle) with t = inf, -1 when nothing is hit.
+
+    A hit the query ray cannot see -- nearer than its 1e-4 mm offset, in a
+    crease next to the triangle just left, or a graze of a ridge the offset
+    ray passes beside -- is missed, as in Embree alone.  Testing the triangles
+    around the one just left on every bounce cost more than the rest of the
+    bounce and bought little: over 5 x 10^5 photons of five features, 3
+    ended differently from the kernel with it, 4 without.
     """
     best_t = np.inf
     best = -1
@@ -218,22 +247,22 @@ def _refine(corners, normals, around_start, around, ox, oy, oz, dx, dy, dz, prim
                 t = _hit_triangle(corners, normals, c, ox, oy, oz, dx, dy, dz)
                 if t < best_t:
                     best_t, best = t, c
-    if from_prim >= 0:
-        # a hit nearer than the query's offset can see: around the triangle just left
-        for i in range(around_start[from_prim], around_start[from_prim + 1]):
-            c = around[i]
-            if c == from_prim or c == best:
-                continue
-            t = _hit_triangle(corners, normals, c, ox, oy, oz, dx, dy, dz)
-            if t < best_t:
-                best_t, best = t, c
     return best_t, best
 
 
+# Per-photon state of the bounce loop, packed so that dropping the finished
+# photons is three fancy-indexings, not ten.
+#: float64 columns: position (exact), direction
+F_O, F_D = 0, 3
+#: int32 columns: output slot (photon id = first + slot), reflections, segments, sensor hits,
+#: region, the reflector triangle just left (-1: none)
+I_SLOT, I_NREF, I_NSEG, I_NSENS, I_REGION, I_FROM = 0, 1, 2, 3, 4, 5
+
+
 @njit(cache=True, error_model="numpy")
-def _advance_block(params, key, first, o, d, offset, from_prim, slot, nref, nseg, nsens, region, prim,
-                   corners, normals, around_start, around, outcome, nref_out, nseg_out, keep, lo, hi):
-    """One bounce of live photons lo .. hi-1, given Embree's nearest hit of each one's query ray.
+def _advance_block(params, key, first, fs, ist, qo32, qd32, prim, corners, normals, around_start, around,
+                   outcome, nref_out, nseg_out, keep, lo, hi):
+    """One bounce of live photons lo .. hi-1, given Embree's nearest triangle for each query ray.
 
     A serial loop, called once per block of photons from the parallel
     `_advance`: inside a prange body numba reference-counts (atomically, from
@@ -244,10 +273,10 @@ def _advance_block(params, key, first, o, d, offset, from_prim, slot, nref, nseg
     plane (walls, and the window or guide faces bounding the photon's
     region), picks the nearer of it and the mesh (which only the top region
     reaches), and hands the hit to the shared `interaction.interact`.
-    Updates o (exact), d, offset (the normal the next query starts off
-    along), from_prim and the per-photon counters in place; marks in `keep`
-    the photons still alive and writes the others' fate, reflections and
-    segments at their slot (photon id = first + slot).
+    Updates the state `fs` (F_*), `ist` (I_*) and the next float32 query ray
+    (`qo32` its origin, off the surface; `qd32` its direction) in place; marks in `keep` the
+    photons still alive and writes the others' fate, reflections and
+    segments at their slot.
     """
     params = params.copy()  # private: reference counts on it stay on this thread
     phys = physics(params)
@@ -256,9 +285,9 @@ def _advance_block(params, key, first, o, d, offset, from_prim, slot, nref, nseg
     g_bottom, g_top = params[P_G_BOTTOM], params[P_G_TOP]
     top_region = HIGH if has_guide else LOW
     for q in range(lo, hi):
-        ox, oy, oz = o[q, 0], o[q, 1], o[q, 2]
-        dx, dy, dz = d[q, 0], d[q, 1], d[q, 2]
-        reg = region[q]
+        ox, oy, oz = fs[q, F_O], fs[q, F_O + 1], fs[q, F_O + 2]
+        dx, dy, dz = fs[q, F_D], fs[q, F_D + 1], fs[q, F_D + 2]
+        reg = ist[q, I_REGION]
         z_below, s_below, z_above, s_above = region_planes(has_guide, g_bottom, g_top, reg)
         # analytic planes: the walls and the region's horizontal planes
         t = np.inf
@@ -278,12 +307,12 @@ def _advance_block(params, key, first, o, d, offset, from_prim, slot, nref, nseg
         f = -1
         if reg == top_region:
             tm, f = _refine(corners, normals, around_start, around, ox, oy, oz, dx, dy, dz,
-                            prim[q], from_prim[q])
+                            prim[q], ist[q, I_FROM])
             if tm < t:
                 t, s = tm, REFLECTOR
-        k = slot[q]
+        k = ist[q, I_SLOT]
         photon = first + k
-        n_seg = nseg[q] + 1
+        n_seg = ist[q, I_NSEG] + 1
         px, py, pz = ox + t * dx, oy + t * dy, oz + t * dz
         if s == WINDOW:
             pz = 0.0
@@ -313,27 +342,31 @@ def _advance_block(params, key, first, o, d, offset, from_prim, slot, nref, nseg
             t_window = window_transmission(params, dx, dy, dz, nx_, ny_, nz_)
         fate, dx, dy, dz, reg, n_ref, n_sens = interact(
             phys, key, photon, s, sensor, eff, refl, t_window, reg, pz, t, dx, dy, dz, nx_, ny_, nz_,
-            nref[q], n_seg, nsens[q])
+            ist[q, I_NREF], n_seg, ist[q, I_NSENS])
         if fate != ALIVE:
             keep[q] = False
             outcome[k] = fate
             nref_out[k] = n_ref
             nseg_out[k] = n_seg
             continue
-        d[q, 0], d[q, 1], d[q, 2] = dx, dy, dz
-        o[q, 0], o[q, 1], o[q, 2] = px, py, pz
         if s == GUIDE_BOTTOM or s == GUIDE_TOP:
             # analytic and far from the mesh: the region decides what comes next
-            offset[q, 0], offset[q, 1], offset[q, 2] = 0.0, 0.0, 0.0
+            ex, ey, ez = 0.0, 0.0, 0.0
         elif dx * nx_ + dy * ny_ + dz * nz_ >= 0.0:
-            offset[q, 0], offset[q, 1], offset[q, 2] = nx_, ny_, nz_
+            ex, ey, ez = nx_, ny_, nz_
         else:
-            offset[q, 0], offset[q, 1], offset[q, 2] = -nx_, -ny_, -nz_
-        from_prim[q] = f if s == REFLECTOR else -1
-        nref[q] = n_ref
-        nseg[q] = n_seg
-        nsens[q] = n_sens
-        region[q] = reg
+            ex, ey, ez = -nx_, -ny_, -nz_
+        fs[q, F_O], fs[q, F_O + 1], fs[q, F_O + 2] = px, py, pz
+        fs[q, F_D], fs[q, F_D + 1], fs[q, F_D + 2] = dx, dy, dz
+        qo32[q, 0] = px + RELAUNCH_MM * ex
+        qo32[q, 1] = py + RELAUNCH_MM * ey
+        qo32[q, 2] = pz + RELAUNCH_MM * ez
+        qd32[q, 0], qd32[q, 1], qd32[q, 2] = dx, dy, dz
+        ist[q, I_FROM] = f if s == REFLECTOR else -1
+        ist[q, I_NREF] = n_ref
+        ist[q, I_NSEG] = n_seg
+        ist[q, I_NSENS] = n_sens
+        ist[q, I_REGION] = reg
         keep[q] = True
 
 
@@ -342,15 +375,14 @@ PHOTONS_PER_TASK = 256
 
 
 @njit(cache=True, parallel=True)
-def _advance(params, key, first, o, d, offset, from_prim, slot, nref, nseg, nsens, region, prim,
-             corners, normals, around_start, around, outcome, nref_out, nseg_out, keep):
+def _advance(params, key, first, fs, ist, qo32, qd32, prim, corners, normals, around_start, around,
+             outcome, nref_out, nseg_out, keep):
     """One bounce of every live photon (`_advance_block` over blocks, on every core)."""
-    n = o.shape[0]
+    n = fs.shape[0]
     for blk in prange((n + PHOTONS_PER_TASK - 1) // PHOTONS_PER_TASK):
         lo = blk * PHOTONS_PER_TASK
-        _advance_block(params, key, first, o, d, offset, from_prim, slot, nref, nseg, nsens, region, prim,
-                       corners, normals, around_start, around, outcome, nref_out, nseg_out, keep,
-                       lo, min(n, lo + PHOTONS_PER_TASK))
+        _advance_block(params, key, first, fs, ist, qo32, qd32, prim, corners, normals, around_start, around,
+                       outcome, nref_out, nseg_out, keep, lo, min(n, lo + PHOTONS_PER_TASK))
 
 
 #: Below this many live photons a bounce runs on one thread: a parallel
@@ -362,34 +394,36 @@ SERIAL_BELOW = 2048
 def _trace_batch(params, mesh_scene: MeshScene, key, top_region: int, first: int, photons: int):
     """Per-photon fates, reflections and segments of photons first .. first+photons-1."""
     o, d, region = sample_photons(params, key, first, photons)
-    offset = np.zeros_like(o)        # the query starts RELAUNCH_MM along this off the photon
-    from_prim = np.full(photons, -1, dtype=np.int64)
-    # slot: index into the per-photon outputs; the photon id is first + slot
-    slot = np.arange(photons, dtype=np.int64)
-    nref = np.zeros(photons, dtype=np.int32)
-    nseg, nsens = nref.copy(), nref.copy()
+    fs = np.empty((photons, 6))
+    fs[:, F_O:F_O + 3] = o
+    fs[:, F_D:F_D + 3] = d
+    ist = np.zeros((photons, 6), dtype=np.int32)
+    ist[:, I_SLOT] = np.arange(photons)
+    ist[:, I_REGION] = region
+    ist[:, I_FROM] = -1
+    qo32 = o.astype(np.float32)   # the next query ray, as Embree takes it
+    qd32 = d.astype(np.float32)
     outcome = np.full(photons, -1, dtype=np.int16)
     nref_out = np.zeros(photons, dtype=np.int32)
     nseg_out = np.zeros(photons, dtype=np.int32)
     ms = mesh_scene
-    while slot.size:
-        up = region == top_region
+    while len(fs):
+        up = ist[:, I_REGION] == top_region
         if up.all():
-            prim = ms.intersect(o + RELAUNCH_MM * offset, d)[1]
+            prim = ms.nearest_faces(qo32, qd32)
         else:
-            prim = np.full(slot.size, -1, dtype=np.int64)
+            prim = np.full(len(fs), -1, dtype=np.int32)
             if up.any():
-                prim[up] = ms.intersect(o[up] + RELAUNCH_MM * offset[up], d[up])[1]
-        keep = np.empty(slot.size, dtype=np.bool_)
-        args = (params, key, first, o, d, offset, from_prim, slot, nref, nseg, nsens, region, prim,
-                ms.corners, ms.normals, ms.around_start, ms.around, outcome, nref_out, nseg_out, keep)
-        if slot.size >= SERIAL_BELOW:
+                prim[up] = ms.nearest_faces(qo32[up], qd32[up])
+        keep = np.empty(len(fs), dtype=np.bool_)
+        args = (params, key, first, fs, ist, qo32, qd32, prim, ms.corners, ms.normals, ms.around_start,
+                ms.around, outcome, nref_out, nseg_out, keep)
+        if len(fs) >= SERIAL_BELOW:
             _advance(*args)
         else:
-            _advance_block(*args, 0, slot.size)
+            _advance_block(*args, 0, len(fs))
         if not keep.all():
-            o, d, offset, from_prim, slot = o[keep], d[keep], offset[keep], from_prim[keep], slot[keep]
-            region, nref, nseg, nsens = region[keep], nref[keep], nseg[keep], nsens[keep]
+            fs, ist, qo32, qd32 = fs[keep], ist[keep], qo32[keep], qd32[keep]
     return outcome, nref_out, nseg_out
 
 

@@ -229,3 +229,19 @@ def test_realistic_design_traces_and_its_fates_add_up(capsys):
     assert total == r["photons"] == 3000
     assert f["absorbed"]["guide"] > 0 and f["escaped"]["window"] > 0
     assert np.isclose(r["efficiency"], r["detected"] / 3000)
+
+
+def test_the_optimiser_keeps_the_reflector_above_the_guide(tmp_path):
+    from pipeline.ga.fabrication import FabricationLimits
+    from pipeline.surface_io import load_surface
+
+    design_path = write_design(tmp_path, CELL)   # guide top at 5.5 mm
+    d = load_design(design_path)
+    x, y = np.linspace(0, 100, 9), np.linspace(0, 80, 9)
+    assert FabricationLimits.from_design(d, x, y).floor > d.guide.top
+    out = tmp_path / "run"
+    assert main(["optimize", str(design_path), "--out", str(out), "--optimizer", "ga", "--population", "4",
+                 "--generations", "1", "--photons", "200", "--set", "ga.retrace_photons=2000",
+                 "--set", "surface.nx=16", "--set", "surface.ny=16", "--set", "surface.modes=3", "--quiet"]) == 0
+    hf = load_surface(out / "surface.npz", 100.0, 80.0, 15.0)
+    assert hf.z.min() > d.guide.top

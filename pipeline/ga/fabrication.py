@@ -44,6 +44,9 @@ BLEND_MM = 3.0
 #: Slope allowance over the limit, so a surface lying on a skirt (built at the
 #: limit) is buildable.
 SLOPE_ALLOWANCE = 1.05
+#: Gap kept between a light guide's top face and the reflector, as a fraction of
+#: the box height (the tracers refuse a reflector touching the guide).
+GUIDE_CLEARANCE = 1e-3
 
 
 def soft_max(a: np.ndarray, b: np.ndarray, width: float) -> np.ndarray:
@@ -93,8 +96,11 @@ class FabricationLimits:
         g = design.geometry
         slope = float(np.tan(np.radians(g.max_slope)))
         skirts = sensor_skirts(design, x, y, g.sensor_clearance, slope)
-        return cls(x, y, float(design.surface.floor * design.box.height), skirts,
-                   float(design.box.height), slope, float(g.min_radius))
+        floor = design.surface.floor * design.box.height
+        guide = getattr(design, "guide", None)
+        if guide is not None:  # the reflector stays above the light guide (issue 9)
+            floor = max(floor, guide.top + GUIDE_CLEARANCE * design.box.height)
+        return cls(x, y, float(floor), skirts, float(design.box.height), slope, float(g.min_radius))
 
     @property
     def lower(self) -> np.ndarray:

@@ -91,12 +91,31 @@ class MeshScene:
         # Degenerate triangles keep a zero normal; Embree never reports them.
         self.normals = np.divide(normals, length[:, None], out=np.zeros_like(normals),
                                  where=length[:, None] > 0)
-        #: float64 corners (f, 3, 3) and the triangles around each triangle
-        #: (sharing a vertex), CSR: for the exact refinement of Embree's hits
-        self.corners = np.ascontiguousarray(tri)
-        self.around_start, self.around = _vertex_neighbours(faces, len(vertices))
+        self._faces = faces
+        self._corners = np.ascontiguousarray(tri)
+        self._around = None
         self.threads = threads or max(1, min(os.cpu_count() or 1, 8))
         self._pool = ThreadPoolExecutor(self.threads) if self.threads > 1 else None
+
+    @property
+    def corners(self) -> np.ndarray:
+        """float64 corners (f, 3, 3), mm: for the exact refinement of Embree's hits."""
+        return self._corners
+
+    def _neighbours(self):
+        if self._around is None:  # built on the first trace (ray queries alone do not need it)
+            self._around = _vertex_neighbours(self._faces, int(self._faces.max()) + 1 if self._faces.size else 0)
+        return self._around
+
+    @property
+    def around_start(self) -> np.ndarray:
+        """CSR offsets of `around`, (f + 1,) int64."""
+        return self._neighbours()[0]
+
+    @property
+    def around(self) -> np.ndarray:
+        """The triangles sharing a vertex with each triangle, CSR (int32)."""
+        return self._neighbours()[1]
 
     @classmethod
     def from_trimesh(cls, mesh, threads: int | None = None) -> "MeshScene":

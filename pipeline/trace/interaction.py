@@ -15,8 +15,8 @@ only on geometry.
 constants arrive as one tuple of floats, `physics(params)`, built once per
 block of photons -- because numba reference-counts (atomically) every array
 an inlined function touches, and per hit that cost more than the physics
-(measured: reading the params vector inside `interact` cost 5 to 20 ns a
-segment, a quarter of the kernel's time).  The two lookups that need the
+(measured: a first `interact` that read the params vector made the kernel
+21 % slower on arapuca-isotropic, 7 ns a segment).  The two lookups that need the
 scene's tables, `sensor_at` (which sensor holds a point) and
 `window_transmission` (the dichroic's T at an angle), take the params vector
 and are called only for hits that need them (`face_has_sensor`,

@@ -14,7 +14,7 @@ TRAP_GDML = "trap.gdml"
 
 
 def retrace(design, mesh, photons: int, seed: int, engine: str = "mesh",
-            mesh_path: Path | None = None) -> TraceResult:
+            mesh_path: Path | None = None, progress=None) -> TraceResult:
     """Efficiency of the trap whose reflector is `mesh` (any triangles, box frame, mm).
 
     The whole part is traced (flange, lip and all).  ``engine="mesh"``: the walls
@@ -32,7 +32,7 @@ def retrace(design, mesh, photons: int, seed: int, engine: str = "mesh",
     scene = Scene.from_design(design)
     ms = MeshScene(np.asarray(mesh.vertices, np.float64), np.asarray(mesh.faces, np.int64))
     try:
-        return trace_mesh(scene, ms, int(photons), int(seed))
+        return trace_mesh(scene, ms, int(photons), int(seed), progress=progress)
     finally:
         ms.close()
 

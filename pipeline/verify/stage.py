@@ -107,7 +107,7 @@ def printability_checks(design, mesh, folder: Path, geometry: dict | None) -> di
 
 def verify(design, mesh_path, photons: int | None = None, seed: int | None = None, *,
            claim: str | Path | None = None, out_dir: str | Path | None = None,
-           write: bool = True, engine: str = "mesh") -> dict:
+           write: bool = True, engine: str = "mesh", progress=None) -> dict:
     """Re-trace an exported part, check it is printable; return (and write) verify.json.
 
     Parameters
@@ -128,6 +128,8 @@ def verify(design, mesh_path, photons: int | None = None, seed: int | None = Non
     engine : str
         "mesh" (Embree, default) or "geant4" (the trap.gdml next to the part
         when it is that part's, else one written from it; docs/geant4.md).
+    progress : callable, optional
+        Called with the photons re-traced so far, after each batch (mesh engine).
 
     Returns
     -------
@@ -166,6 +168,9 @@ def verify(design, mesh_path, photons: int | None = None, seed: int | None = Non
     mesh, fmt = load_part(path, v.step_tolerance)
     if not np.all(np.isfinite(mesh.vertices)):
         raise InputError(str(path), None, "vertices contain NaN or infinite coordinates")
+    from pipeline.design import check_reflector_clear
+
+    check_reflector_clear(design, float(mesh.vertices[:, 2].min()), str(path))
     claims = find_claims(folder, Path(claim) if claim is not None else None)
     timings["load_s"] = time.perf_counter() - t0
 
@@ -176,7 +181,7 @@ def verify(design, mesh_path, photons: int | None = None, seed: int | None = Non
     t0 = time.perf_counter()
     from pipeline.verify.retrace import retrace
 
-    result = retrace(design, mesh, photons, seed, engine, path)
+    result = retrace(design, mesh, photons, seed, engine, path, progress=progress)
     timings["retrace_s"] = time.perf_counter() - t0
     checks = efficiency_checks(result, claims, v) | checks
 

@@ -151,3 +151,16 @@ def test_diffuse_reflection_agrees_with_the_kernel():
                                                                                     reflector=0.0, walls=0.0)))
     s = trace_heightfield(Scene.from_design(spec), hf, n, SEED)
     assert abs(s.fates.absorbed_reflector - f_g.absorbed_reflector) > 3 * np.sqrt(f_g.absorbed_reflector)
+
+
+def test_shape_writes_the_dichroic_table_beside_trap_gdml(tmp_path):
+    from pipeline.geometry.stage import shape
+
+    d = load_design(DESIGNS / "arapuca-cell.toml")
+    d = d.replace(export=dataclasses.replace(d.export, step=False),
+                  geometry=dataclasses.replace(d.geometry, efficiency_photons=0))
+    info = shape(d, _flat(d, 10.5), tmp_path)
+    assert (tmp_path / "trap.dichroic").read_bytes() == gdml.dichroic_table(d)
+    assert info["files"]["trap_dichroic"]["file"] == "trap.dichroic"
+    seen = g4_inspect(tmp_path / "trap.gdml")          # reads it through G4DICHROICDATA
+    assert seen["volumes"]["window"]["surface"]["type"] == "dielectric_dichroic"

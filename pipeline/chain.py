@@ -90,6 +90,12 @@ def run_design(design, out_dir, *, resume: bool = False, workers: int = 1,
     if source.is_file():
         # the run folder carries its design, so `pipeline report DIR` needs nothing else
         write_text(out / "design.toml", source.read_text(encoding="utf-8"))
+    moved = (result.summary.get("guide") or {}).get("bottom")
+    if moved is not None:
+        # [ga] guide: the part is made and checked for the guide where the optimiser put it
+        from pipeline.ga.guide import design_with_guide
+
+        design = design_with_guide(design, moved)
 
     stage("shape")
     t0 = time.perf_counter()

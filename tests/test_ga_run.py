@@ -54,12 +54,11 @@ def test_the_default_run_writes_the_artifacts_and_its_log(tmp_path):
     assert rows[0]["evaluations"] == 200                    # the screen, in one step
     assert rows[-1]["evaluations"] == res.evaluations <= 300 + 40   # races add a few
     phases = [e["phase"] for e in meta["made_by"]["log"]]
-    assert phases[0] == "search" and "race" in phases and phases[-1] == "final"
+    assert phases[:2] == ["planes", "search"] and "race" in phases and phases[-1] == "final"
     # the result, the initial best and the best plane, on the same fresh photons
     assert meta["initial"]["efficiency"] <= res.efficiency + 4 * res.stderr
-    verdict = meta["versus_best_plane"]["verdict"]
-    assert verdict in ("beats the best plane", "no better than the best plane",
-                       "worse than the best plane") or verdict.startswith("the result is a plane")
+    verdict = meta["versus_best_plane"]["verdict"].split(" (the result is a plane")[0]
+    assert verdict in ("beats the best plane", "no better than the best plane", "worse than the best plane")
     assert (out / "initial.npz").is_file()
 
 

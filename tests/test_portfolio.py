@@ -190,3 +190,35 @@ def test_pycma_returns_its_distribution_mean_not_its_luckiest_draw():
     np.testing.assert_array_equal(genes, opt.es.result.xfavorite)
     assert fitness is None                               # the mean was never traced
     assert not np.array_equal(genes, opt.best_genes)
+
+
+# ---- [ga] guide: the light guide's height as a gene (issue 9 item 6) --------------------
+
+GUIDED = {
+    "name": "guided", "box": {"width": 40.0, "depth": 30.0, "height": 10.0},
+    # the SiPM sees only a guide whose edge faces it: z in [5, 7] on the wall x0
+    "sensor": {"face": "x0", "center": [15.0, 6.0], "size": [10.0, 2.0]},
+    "source": {"kind": "guide"},
+    "guide": {"bottom": 1.0, "thickness": 2.0, "index": 1.58},
+    "surface": {"nx": 16, "ny": 16, "modes": 4},
+    "ga": {"guide": True, "evaluations": 400, "photons": 400, "batches": 5, "retrace_photons": 4000},
+}
+
+
+def test_the_guide_gene_moves_the_guide_to_face_the_sensor(tmp_path):
+    design = design_from_dict(GUIDED)
+    res = optimize(design, tmp_path / "out")
+    bottom = res.summary["guide"]["bottom"]
+    assert 4.0 <= bottom <= 6.0                   # its edge (bottom .. bottom + 2) faces z 5..7
+    # the design's own guide, 1..3 mm, faces no SiPM: far less light
+    fixed = optimize(design_from_dict({**GUIDED, "ga": {**GUIDED["ga"], "guide": False}}), tmp_path / "f")
+    assert res.efficiency > 2 * fixed.efficiency
+
+
+def test_the_guide_gene_needs_a_guide_and_the_portfolio():
+    from pipeline.errors import DesignError
+
+    with pytest.raises(DesignError, match="ga.guide"):
+        design_from_dict({**CELL, "ga": {"guide": True}})
+    with pytest.raises(DesignError, match="ga.guide"):
+        design_from_dict({**GUIDED, "ga": {"guide": True, "optimizer": "ga"}})

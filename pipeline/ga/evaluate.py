@@ -55,13 +55,17 @@ class Evaluator:
         self.y = np.ascontiguousarray(y, dtype=np.float64)
         self.photons, self.batches = int(photons), int(batches)
 
-    def detected(self, zs: np.ndarray, seed: int, photons: int) -> np.ndarray:
+    def detected(self, zs: np.ndarray, seed: int, photons: int, scene=None) -> np.ndarray:
+        """Detected photons per batch ``(P, M)`` (`scene`: this one instead of the evaluator's)."""
         raise NotImplementedError
 
-    def samples(self, zs: np.ndarray, seed: int, photons: int | None = None) -> np.ndarray:
+    def samples(self, zs: np.ndarray, seed: int, photons: int | None = None,
+                guides: np.ndarray | None = None) -> np.ndarray:
         """Fitness per batch ``(P, M)``: detected / photons-per-batch.
 
         ``photons`` (default: the evaluator's) must split into the M batches.
+        ``guides`` ``(P,)`` mm: each heightfield's light-guide bottom (`[ga] guide`);
+        the heightfields with the same guide are traced together.
         """
         zs = np.ascontiguousarray(zs, dtype=np.float64)
         expected = (self.y.size, self.x.size)
@@ -72,7 +76,16 @@ class Evaluator:
             raise ValueError(f"expected photons divisible by batches, got {photons} and {self.batches}")
         if zs.shape[0] == 0:
             return np.zeros((0, self.batches))
-        det = self.detected(zs, int(seed), photons)
+        if guides is None:
+            det = self.detected(zs, int(seed), photons)
+        else:
+            from pipeline.ga.guide import scene_with_guide
+
+            guides = np.asarray(guides, dtype=np.float64)
+            det = np.zeros((zs.shape[0], self.batches), dtype=np.int64)
+            for b in np.unique(guides):
+                rows = np.flatnonzero(guides == b)
+                det[rows] = self.detected(zs[rows], int(seed), photons, scene_with_guide(self.scene, b))
         return det / (photons // self.batches)
 
     def close(self) -> None:
@@ -101,11 +114,12 @@ class LocalEvaluator(Evaluator):
                 self.workers, mp_context=multiprocessing.get_context("spawn"),
                 initializer=_set_threads, initargs=(threads,))
 
-    def detected(self, zs, seed, photons):
+    def detected(self, zs, seed, photons, scene=None):
+        scene = self.scene if scene is None else scene
         if self._pool is None:
-            return evaluate_chunk(self.scene, self.x, self.y, zs, photons, seed, self.batches)
+            return evaluate_chunk(scene, self.x, self.y, zs, photons, seed, self.batches)
         chunks = np.array_split(np.arange(zs.shape[0]), self.workers)
-        futures = [self._pool.submit(evaluate_chunk, self.scene, self.x, self.y, zs[c],
+        futures = [self._pool.submit(evaluate_chunk, scene, self.x, self.y, zs[c],
                                      photons, seed, self.batches) for c in chunks if c.size]
         return np.concatenate([f.result() for f in futures])
 
@@ -137,10 +151,11 @@ class DaskEvaluator(Evaluator):
         self.client = Client(address, timeout=CONNECT_TIMEOUT_S if timeout is None else timeout)
         self._scene = self.client.scatter(scene, broadcast=True)
 
-    def detected(self, zs, seed, photons):
+    def detected(self, zs, seed, photons, scene=None):
         threads = sum(self.client.nthreads().values()) or 1
         chunks = [c for c in np.array_split(np.arange(zs.shape[0]), threads) if c.size]
-        futures = [self.client.submit(evaluate_chunk, self._scene, self.x, self.y, zs[c],
+        sc = self._scene if scene is None else scene
+        futures = [self.client.submit(evaluate_chunk, sc, self.x, self.y, zs[c],
                                       photons, seed, self.batches, pure=False)
                    for c in chunks]
         return np.concatenate(self.client.gather(futures))

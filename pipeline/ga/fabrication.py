@@ -125,14 +125,18 @@ class FabricationLimits:
             low = np.maximum(low, skirt)
         return np.minimum(low, self.height)
 
-    def project(self, z: np.ndarray) -> np.ndarray:
-        """Heights ``(..., ny, nx)``: the smooth maximum with each skirt, clipped to [floor, height]."""
+    def project(self, z: np.ndarray, floor=None) -> np.ndarray:
+        """Heights ``(..., ny, nx)``: the smooth maximum with each skirt, clipped to [floor, height].
+
+        `floor` (mm; broadcast against `z`, e.g. ``(P, 1, 1)``) replaces the
+        design's: a candidate that moves the light guide has its own.
+        """
         z = np.asarray(z, dtype=np.float64)
         for skirt in self.skirts:
             z = soft_max(z, skirt, blend_width(z, skirt, self.x, self.y, self.min_radius))
-        return np.clip(z, self.floor, self.height)
+        return np.clip(z, self.floor if floor is None else floor, self.height)
 
-    def violation(self, z: np.ndarray) -> np.ndarray:
+    def violation(self, z: np.ndarray, floor=None) -> np.ndarray:
         """How far each projected grid ``(P, ny, nx)`` breaks the slope and curvature limits, ``(P,)``.
 
         0 for a buildable surface; else the excess slope (tan) plus the excess
@@ -143,7 +147,8 @@ class FabricationLimits:
             z = z[None]
         excess = np.maximum(max_slope(z, self.x, self.y) - SLOPE_ALLOWANCE * self.max_slope, 0.0)
         if self.min_radius > 0:
-            k = max_curvature(z, self.x, self.y, self.floor, self.height)
+            low = self.floor if floor is None else np.reshape(floor, (-1, 1, 1))
+            k = max_curvature(z, self.x, self.y, low, self.height)
             excess = excess + self.height * np.maximum(k - 1.0 / self.min_radius, 0.0)
         return excess
 

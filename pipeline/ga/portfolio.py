@@ -7,20 +7,22 @@ measured on the generated zoo (benchmarks/design_zoo.py, docs/results.md).
    planes at every height, paraboloids over each sensor, wedges towards
    each wall sensor) and a Latin hypercube of random quadratics, traced on
    cheap photons (`photons / 4`) on common random numbers.
-2. **Search.**  CMA-ES (`cma_search.py`) in the coarse chromosome, Legendre
-   degree <= 2 per axis (9 genes: every plane, wedge, paraboloid and saddle),
+2. **Plane scan.**  The best plane's height, scanned on common photons (two
+   passes of `PLANE_LEVELS` heights).
+3. **Search.**  CMA-ES (`cma_search.py`) in the coarse chromosome, Legendre
+   total degree <= 2 (6 genes: every plane, wedge, paraboloid and saddle),
    restarted from the best distinct screened surfaces in turn (every fourth
    run from the best so far with a wider step and twice the population,
    IPOP style), each run with its own photon count that doubles, up to
    `photons`, whenever the population's spread falls to the binomial noise.
    A run ends when its step is below 0.2 % of the box height or it stalls.
-3. **Race.**  The mean of every finished run and its best individual race
+4. **Race.**  The mean of every finished run and its best individual race
    on fresh photons (`race.py`); the winner is refined.
-4. **Refine.**  CMA-ES in the fine chromosome (degree < `surface.modes` per
+5. **Refine.**  CMA-ES in the fine chromosome (degree < `surface.modes` per
    axis), from the winner embedded exactly, with a small step, the higher
    orders smaller still; a run that ends early hands its mean to a new one.
-5. **Final race.**  The refined mean and best, the first race's winner and
-   the best screened plane race on fresh photons; the winner is the result,
+6. **Final race.**  The refined mean and best, the first race's winner and
+   the best plane race on fresh photons; the winner is the result,
    and its race estimate (photons that did not choose it) is the selection
    fitness reported.
 
@@ -46,6 +48,8 @@ from pipeline.ga.chromosome import LegendreChromosome
 from pipeline.ga.cma_search import CMASearch
 from pipeline.ga.fabrication import FabricationLimits
 from pipeline.ga.families import random_quadratics, starting_surfaces
+from pipeline.ga.guide import GuideGene
+from pipeline.ga.sensors import design_sensors
 from pipeline.ga.race import Race
 
 #: Legendre terms per axis of the coarse chromosome: degree <= 2 (planes, wedges, quadrics),
@@ -64,10 +68,13 @@ REFINE_SHARE = 0.40
 #: about 1.2 mm RMS, 36 genes by more; `surface_rms` converts.)
 START_STEP = 0.003
 WIDE_STEP = 0.15
-#: The search's first run tunes the best screened plane's height alone: its step
-#: (fraction of the height) and population.
-PLANE_STEP = 0.05
-PLANE_POPULATION = 8
+#: After the screen, the best plane's height is scanned: this many heights from the
+#: floor to the top (and each wall sensor's top edge), then as many again within one
+#: step of the best, on `PLANE_PHOTONS` x `photons` common photons: for isotropic light
+#: the best surfaces measured are planes, their efficiencies differ by less than the
+#: screen's noise, and a scan on common photons compares them as pairs.
+PLANE_LEVELS = 16
+PLANE_PHOTONS = 4
 #: Every this-many-th run is a wide run from the best so far with twice the population
 #: (doubling every second wide run), its step alternating WIDE_STEP and a third of it.
 WIDE_EVERY = 4
@@ -92,6 +99,10 @@ SCREENED_IN_RACE = 3
 #: The final race keeps the best plane unless its leader beats it at this one-sided
 #: level, corrected for the number of challengers (Bonferroni: with 7 of them, z > 2.7).
 PLANE_ALPHA = 0.025
+#: `[ga] guide`: guide positions the screen tries every plane at, and the guide gene's
+#: first step (fraction of its range) in local, wide and refine runs.
+GUIDE_LEVELS = 5
+GUIDE_STEPS = (0.05, 0.25, 0.02)
 #: Race photons in the first round, as a multiple of `photons`; rounds double it.
 RACE_PHOTONS = 2
 RACE_ROUNDS = 4
@@ -99,11 +110,15 @@ RACE_ROUNDS = 4
 
 @dataclass(frozen=True)
 class Request:
-    """What the driver traces next: heightfields ``(P, ny, nx)`` on `photons` photons of `seed`."""
+    """What the driver traces next: heightfields ``(P, ny, nx)`` on `photons` photons of `seed`.
+
+    `guides` ``(P,)``, mm: with ``[ga] guide``, each surface's light-guide bottom.
+    """
 
     heights: np.ndarray
     photons: int
     seed: int
+    guides: np.ndarray | None = None
 
 
 def _seed(seed: int, *key: int) -> int:
@@ -151,8 +166,11 @@ class Portfolio:
         self.max_photons = int(ga.photons)
         self.min_photons = _photons(ga.photons / 4, self.batches)
         self.seed = int(ga.seed)
+        # [ga] guide: the light guide's bottom is one more gene, after the surface's
+        self.guide = GuideGene(design) if ga.guide else None
+        self.extra = 1 if self.guide is not None else 0
         # loop state: everything `state()` saves is in ARRAYS and META
-        G, g = self.fine.size, self.coarse.size
+        G, g = self.fine.size + self.extra, self.coarse.size + self.extra
         self.generation = -1
         self.evaluations = 0
         self.phase = "screen"
@@ -162,7 +180,9 @@ class Portfolio:
         self.screen_names: list[str] = []
         self.starts: list[int] = []          # screened indices not yet used as starts
         self.screened_best: list[int] = []   # the best distinct screened, raced
-        self.plane_genes = np.zeros(G)       # the best screened plane
+        self.plane_genes = np.zeros(G)       # the best plane (screen, then scan)
+        self.plane_fitness = float("nan")
+        self.plane_pass = 0
         self.runs = 0
         self.refine_runs = 0
         self.run_meta: dict = {}
@@ -183,27 +203,51 @@ class Portfolio:
     ARRAYS = ("best_genes", "initial_genes", "screen_genes", "screen_fitness", "plane_genes",
               "cand_genes", "race_genes", "refine_start")
     META = ("generation", "evaluations", "phase", "best_fitness", "initial_fitness", "screen_names",
-            "starts", "screened_best", "runs", "refine_runs", "run_meta", "cand_labels", "race_photons",
+            "starts", "screened_best", "plane_fitness", "plane_pass", "runs", "refine_runs", "run_meta", "cand_labels", "race_photons",
             "race_labels", "race_leader", "refine_step", "refine_first", "log")
 
     # ---- genes and heights ------------------------------------------------------
 
     def _to_fine(self, genes: np.ndarray) -> np.ndarray:
-        return self.fine.embed(genes, self.coarse)
+        genes = np.asarray(genes, dtype=np.float64)
+        g = self.coarse.size
+        return np.concatenate([self.fine.embed(genes[..., :g], self.coarse), genes[..., g:]], axis=-1)
+
+    def _to_coarse(self, genes: np.ndarray) -> np.ndarray:
+        genes = np.asarray(genes, dtype=np.float64)
+        G = self.fine.size
+        return np.concatenate([self.fine.project_to(genes[..., :G], self.coarse), genes[..., G:]], axis=-1)
+
+    def guide_bottom(self, genes: np.ndarray, fine: bool = True) -> np.ndarray | None:
+        """The guide's bottom (mm) each of genes ``(P, G)`` puts it at, None without the guide gene."""
+        if self.guide is None:
+            return None
+        size = (self.fine if fine else self.coarse).size
+        return self.guide.clip(np.atleast_2d(genes)[:, size])
 
     def heights(self, genes: np.ndarray, fine: bool = True) -> np.ndarray:
         """Buildable heights of genes ``(P, G)`` of the fine (or coarse) chromosome."""
         chrom = self.fine if fine else self.coarse
-        return self.limits.project(chrom.decode(np.atleast_2d(genes)))
+        genes = np.atleast_2d(genes)
+        z = chrom.decode(genes[:, :chrom.size])
+        floor = None
+        if self.guide is not None:
+            floor = self.guide.floor(self.guide_bottom(genes, fine))[:, None, None]
+        return self.limits.project(z, floor)
+
+    def _violation(self, z: np.ndarray, genes: np.ndarray, fine: bool) -> np.ndarray:
+        bottom = self.guide_bottom(genes, fine)
+        return self.limits.violation(z, None if bottom is None else self.guide.floor(bottom))
 
     def _request(self, genes: np.ndarray, fine: bool, photons: int, seed: int) -> Request | None:
         """Trace the buildable ones among `genes`; the others are scored by their violation."""
         z = self.heights(genes, fine)
-        viol = self.limits.violation(z)
+        viol = self._violation(z, genes, fine)
         ok = viol == 0
         self._pending = {"genes": np.array(genes), "ok": ok, "violation": viol, "fine": fine,
                          "photons": photons}
-        return Request(z[ok], photons, seed)
+        bottom = self.guide_bottom(genes, fine)
+        return Request(z[ok], photons, seed, None if bottom is None else bottom[ok])
 
     # ---- ask / tell -------------------------------------------------------------
 
@@ -217,6 +261,9 @@ class Portfolio:
         if self.phase == "screen":
             genes = self._screen_genes()
             return self._request(genes, False, self.min_photons, common)
+        if self.phase == "planes":
+            return self._request(self._plane_genes(), False,
+                                 _photons(PLANE_PHOTONS * self.max_photons, self.batches), common)
         if self.phase in ("search", "refine"):
             if self.es is None:
                 self._start_run()
@@ -229,7 +276,7 @@ class Portfolio:
             self._pending = {"genes": genes, "ok": np.ones(len(genes), bool),
                              "violation": np.zeros(len(genes)), "fine": True,
                              "photons": self.race_photons}
-            return Request(self.heights(genes), self.race_photons, fresh)
+            return Request(self.heights(genes), self.race_photons, fresh, self.guide_bottom(genes))
         raise RuntimeError("the optimiser has finished: nothing to ask")
 
     def tell(self, samples: np.ndarray, reevaluate=None) -> GenerationRecord:
@@ -253,10 +300,21 @@ class Portfolio:
     def _screen_genes(self) -> np.ndarray:
         fam = starting_surfaces(self.design, self.limits.x, self.limits.y, float(self.limits.lower.min()))
         genes = self.coarse.encode(fam.z)
-        self.screen_names = list(fam.names)
+        names = list(fam.names)
         extra = SCREEN_SIZE - len(genes)
         if extra > 0:
             genes = np.concatenate([genes, random_quadratics(self.coarse, self.height, extra, self.rng)])
+            names += [f"random quadratic {k}" for k in range(extra)]
+        if self.guide is not None:
+            # every surface over the design's guide; the planes also over guides across the range
+            genes = np.column_stack([genes, np.full(len(genes), self.guide.start)])
+            flat = np.flatnonzero(np.all(np.abs(genes[:, 1:self.coarse.size]) < 1e-9, axis=1))
+            for b in np.linspace(self.guide.lo, self.guide.hi, GUIDE_LEVELS):
+                moved = genes[flat].copy()
+                moved[:, -1] = b
+                genes = np.concatenate([genes, moved])
+                names += [f"{names[k]}, guide at {b:.3g} mm" for k in flat]
+        self.screen_names = names
         return genes
 
     def _tell_screen(self, genes, fitness, samples) -> None:
@@ -265,13 +323,41 @@ class Portfolio:
         self.initial_genes = self._to_fine(genes[order[0]])
         self.initial_fitness = float(fitness[order[0]])
         self._set_best(self.initial_genes, self.initial_fitness)
-        # the best screened plane (mean height only) races at the end
-        planes = np.flatnonzero(np.all(np.abs(genes[:, 1:]) < 1e-9, axis=1))
+        # the best screened plane (mean height only): where the plane scan starts
+        planes = np.flatnonzero(np.all(np.abs(genes[:, 1:self.coarse.size]) < 1e-9, axis=1))
         if planes.size:
             self.plane_genes = self._to_fine(genes[planes[np.argmax(fitness[planes])]])
         self.starts = self._distinct(order)
         self.screened_best = self.starts[:SCREENED_IN_RACE]
-        self.phase = "search"
+        self.phase = "planes"
+
+    def _plane_genes(self) -> np.ndarray:
+        """The plane scan's heights as coarse genes: coarse (first pass) or around the best."""
+        H = self.height
+        low = float(self.limits.floor)
+        if self.plane_pass == 0:
+            tops = [min(s.center[1] + s.size[1] / 2.0, H) for s in design_sensors(self.design)
+                    if s.face != "window"]
+            levels = np.unique(np.concatenate([np.linspace(low, H, PLANE_LEVELS), tops]))
+        else:
+            h = float(self.plane_genes[0])
+            step = (H - low) / (PLANE_LEVELS - 1)
+            levels = np.unique(np.append(np.linspace(max(low, h - step), min(H, h + step), PLANE_LEVELS), h))
+        genes = np.zeros((levels.size, self.coarse.size + self.extra))
+        genes[:, 0] = levels
+        if self.guide is not None:
+            genes[:, -1] = self.plane_genes[-1]        # over the best screened plane's guide
+        return genes
+
+    def _tell_planes(self, genes, fitness, samples) -> None:
+        # the second pass holds the first's best too: its argmax is a paired choice
+        best = int(np.argmax(fitness))
+        self.plane_genes, self.plane_fitness = self._to_fine(genes[best]), float(fitness[best])
+        self.plane_pass += 1
+        if self.plane_pass == 2:
+            self.log.append({"phase": "planes", "run": "plane scan", "height": float(self.plane_genes[0]),
+                             "fitness": self.plane_fitness})
+            self.phase = "search"
 
     def _distinct(self, order: np.ndarray) -> list[int]:
         """Screened indices, best first, skipping surfaces close to a better one."""
@@ -293,28 +379,26 @@ class Portfolio:
             start, step = self.refine_start, self.refine_step
             levels = self.fine.levels
             scales = REFINE_ORDER_SHRINK ** np.maximum(levels - (COARSE_MODES - 1), 0)
-            self.es = CMASearch(start, step * H / surface_rms(self.fine, scales), scales=scales)
+            sigma = step * H / surface_rms(self.fine, scales)
+            self.es = CMASearch(start, sigma, scales=self._with_guide(scales, sigma, GUIDE_STEPS[2]))
             self.refine_runs += 1
             label = f"refine {self.refine_runs}"
-        elif self.runs == 0:
-            # first, the best plane's height alone: for isotropic light the best
-            # surfaces measured are planes, and the screen has only a dozen heights
-            h = float(self.plane_genes[0])
-            self.es = CMASearch([h], PLANE_STEP * H, popsize=PLANE_POPULATION)
-            label, kind = f"plane height from {h:.3g} mm", "plane"
-            self.runs += 1
         else:
             wide = self.runs % WIDE_EVERY == WIDE_EVERY - 1 or not self.starts
             if wide:
-                start = self.fine.project_to(self.best_genes, self.coarse)
+                start = self._to_coarse(self.best_genes)
                 k = self.runs // WIDE_EVERY                    # wide runs so far
                 pop = 2 * (4 + int(3 * np.log(self.coarse.size))) * (1 + k // 2)
                 step = WIDE_STEP if k % 2 == 0 else WIDE_STEP / 3    # far, then nearer
-                self.es = CMASearch(start, step * H / self._coarse_rms, popsize=pop)
+                sigma = step * H / self._coarse_rms
+                self.es = CMASearch(start, sigma, popsize=pop,
+                                    scales=self._with_guide(np.ones(self.coarse.size), sigma, GUIDE_STEPS[1]))
                 label = f"wide from the best, step {step:.3g} H, population {pop}"
             else:
                 i = self.starts.pop(0)
-                self.es = CMASearch(self.screen_genes[i], START_STEP * H / self._coarse_rms)
+                sigma = START_STEP * H / self._coarse_rms
+                self.es = CMASearch(self.screen_genes[i], sigma,
+                                    scales=self._with_guide(np.ones(self.coarse.size), sigma, GUIDE_STEPS[0]))
                 label = f"from {self._screen_label(i)}"
             self.runs += 1
         self.run_meta = {"label": label, "kind": kind,
@@ -323,9 +407,14 @@ class Portfolio:
                          "start_evaluations": self.evaluations,
                          "best_genes": self.es.mean.tolist()}
 
+    def _with_guide(self, scales: np.ndarray, sigma: float, fraction: float) -> np.ndarray | None:
+        """Per-gene scales with the guide gene's: its step `fraction` of the guide's range."""
+        if self.guide is None:
+            return scales
+        return np.append(scales, fraction * max(self.guide.span(), 1e-9) / sigma)
+
     def _screen_label(self, i: int) -> str:
-        names = self.screen_names
-        return names[i] if i < len(names) else f"random quadratic {i}"
+        return self.screen_names[i]
 
     def _tell_search(self, genes, fitness, samples) -> None:
         self._tell_run(genes, fitness, samples, fine=False,
@@ -336,15 +425,12 @@ class Portfolio:
                        end=self._phase_end(SEARCH_SHARE + REFINE_SHARE))
 
     def _phase_end(self, share: float) -> int:
-        return int(SCREEN_SIZE + share * max(self.budget - SCREEN_SIZE, 0))
+        screened = len(self.screen_fitness)
+        return int(screened + share * max(self.budget - screened, 0))
 
     def _lift(self, es_genes: np.ndarray) -> np.ndarray:
-        """The run's genes in its chromosome: a plane run searches the height alone."""
-        if self.run_meta.get("kind") != "plane":
-            return es_genes
-        genes = np.zeros(np.shape(es_genes)[:-1] + (self.coarse.size,))
-        genes[..., 0] = np.asarray(es_genes)[..., 0]
-        return genes
+        """The run's genes in its chromosome (the identity: every run searches them all)."""
+        return es_genes
 
     def _tell_run(self, genes, fitness, samples, fine: bool, end: int) -> None:
         es, meta = self.es, self.run_meta
@@ -371,16 +457,22 @@ class Portfolio:
         traced = fitness[fitness >= 0]
         if traced.size > 2 and np.std(traced) < 2 * noise and meta["photons"] < self.max_photons:
             meta["photons"] = min(_photons(2 * meta["photons"], self.batches), self.max_photons)
-        chrom = self.fine if fine else self.coarse
-        converged = es.sigma * surface_rms(chrom, np.sqrt(np.diag(es.C))) < END_STEP * self.height
+        converged = self._run_step(fine) < END_STEP * self.height
         stalled = meta["stall"] >= STALL_GENERATIONS
-        if not fine and self.evaluations - meta["start_evaluations"] > RUN_SHARE * (end - SCREEN_SIZE):
+        if not fine and self.evaluations - meta["start_evaluations"] > RUN_SHARE * (end - len(self.screen_fitness)):
             stalled = True      # one run may not take the whole search: other starts wait
         out_of_budget = self.evaluations + es.popsize > end
         if converged or stalled or out_of_budget:
             self._end_run(fine, "converged" if converged else "stalled" if stalled else "budget")
             if out_of_budget or (fine and self.refine_runs >= REFINE_RUNS):
                 self._next_phase()
+
+    def _run_step(self, fine: bool) -> float:
+        """The running CMA-ES's step as the RMS height change it makes, mm (the guide gene aside)."""
+        es = self.es
+        sd = np.sqrt(np.diag(es.C))
+        chrom = self.fine if fine else self.coarse
+        return es.sigma * surface_rms(chrom, sd[:chrom.size])
 
     def _end_run(self, fine: bool, why: str) -> None:
         """Keep the run's mean and best as race candidates; log the run.
@@ -406,7 +498,7 @@ class Portfolio:
         screened = [self._to_fine(self.screen_genes[i]) for i in self.screened_best]
         names = [f"screened: {self._screen_label(i)}" for i in self.screened_best]
         if self.phase == "search":
-            self.cand_genes = np.concatenate([self.cand_genes, np.reshape(screened, (-1, self.fine.size))])
+            self.cand_genes = np.concatenate([self.cand_genes, np.reshape(screened, (-1, self.fine.size + self.extra))])
             self.cand_labels += names
             self._start_race("race")
         elif self.phase == "refine":
@@ -414,7 +506,7 @@ class Portfolio:
             refined = self.cand_genes[self.refine_first:]
             self.cand_genes = np.concatenate([refined, self.race_genes[lead][None], self.plane_genes[None]])
             self.cand_labels = (self.cand_labels[self.refine_first:]
-                                + [self.race_labels[lead], "best screened plane"])
+                                + [self.race_labels[lead], "best plane"])
             self._start_race("final")
 
     def _start_race(self, phase: str) -> None:

@@ -317,7 +317,7 @@ def optimize(design, out_dir: str | Path, *, resume: bool = False, workers: int 
         fp = fingerprint(design)
         while not opt.stop():
             req = opt.ask()
-            samples = evaluator.samples(req.heights, req.seed, req.photons)
+            samples = evaluator.samples(req.heights, req.seed, req.photons, req.guides)
             record = opt.tell(samples, reevaluate=reevaluate)
             seconds = elapsed0 + time.perf_counter() - t0
             history.append(hist_path, record, seconds)
@@ -374,25 +374,39 @@ def _finish(design, scene, opt, x, y, out_dir: Path) -> OptimizeResult:
     genes, fitness = opt.result()
     hf = Heightfield(x.copy(), y.copy(), opt.heights(genes).reshape(y.size, x.size))
     seed = retrace_seed(ga.seed)
-    tr = trace_heightfield(scene, hf, ga.retrace_photons, seed)
-    # the initial best and the best plane on the same fresh photons: paired comparisons
     init_genes, init_fitness = opt.initial()
     init_z = opt.heights(init_genes).reshape(y.size, x.size)
+    # [ga] guide: the result (and the initial best) each with its own light guide
+    guide_at = getattr(opt, "guide_bottom", lambda g: None)
+    bottom, init_bottom = guide_at(genes), guide_at(init_genes)
+    init_scene = scene
+    if bottom is not None:
+        from pipeline.ga.guide import design_with_guide, scene_with_guide
+
+        design = design_with_guide(design, float(bottom[0]))
+        scene, init_scene = scene_with_guide(scene, float(bottom[0])), scene_with_guide(scene, float(init_bottom[0]))
+    tr = trace_heightfield(scene, hf, ga.retrace_photons, seed)
+    # the initial best and the best plane on the same fresh photons: paired comparisons
+    # (the error of a difference is the spread of the batch differences: valid even where
+    # the initial best's own guide makes the pairs less alike)
     plane_z, plane_height = best_plane(design, scene, x, y, plane_scan_seed(ga.seed))
     batches = FINAL_BATCHES if ga.retrace_photons % FINAL_BATCHES == 0 and ga.retrace_photons >= 2 * FINAL_BATCHES else 1
-    pop = trace_population(scene, x, y, np.stack([hf.z, init_z, plane_z]), ga.retrace_photons, seed, batches)
-    per_batch = pop.detected_by_batch / (ga.retrace_photons / batches)
+    pop = trace_population(scene, x, y, np.stack([hf.z, plane_z]), ga.retrace_photons, seed, batches)
+    first = trace_population(init_scene, x, y, init_z[None], ga.retrace_photons, seed, batches)
+    per_batch = np.concatenate([pop.detected_by_batch[:1], first.detected_by_batch,
+                                pop.detected_by_batch[1:]]) / (ga.retrace_photons / batches)
     limits = FabricationLimits.from_design(design, x, y)
     level = float(np.median(hf.z))
     is_plane = bool(np.allclose(hf.z, limits.project(np.full_like(hf.z, level)), atol=1e-9))
     plane = _versus(per_batch[0], per_batch[2], ga.retrace_photons) | {"height": plane_height}
-    if batches > 1 and not is_plane:
+    if batches > 1:
         plane["verdict"] = ("beats the best plane" if plane["z"] > 1.645 else
                             "no better than the best plane" if plane["z"] > -1.645 else
                             "worse than the best plane")
     else:
-        plane["verdict"] = (f"the result is a plane ({level:.4g} mm)" if is_plane
-                            else "not tested (too few photons)")
+        plane["verdict"] = "not tested (too few photons)"
+    if is_plane:
+        plane["verdict"] += f" (the result is a plane at {level:.4g} mm)"
     initial = _versus(per_batch[0], per_batch[1], ga.retrace_photons) | {"selection_fitness": init_fitness}
     summary = {
         "design": design.name,
@@ -400,6 +414,9 @@ def _finish(design, scene, opt, x, y, out_dir: Path) -> OptimizeResult:
         "stderr": tr.stderr,
         "photons": int(tr.photons),
         "seed": seed,
+        "fates": tr.fates.to_dict() if tr.fates is not None else None,
+        "guide": None if bottom is None else {"bottom": float(bottom[0]),
+                                              "initial_bottom": float(init_bottom[0])},
         "generation": int(opt.generation),
         "evaluations": int(opt.evaluations),
         "initial": initial,

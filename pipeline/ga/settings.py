@@ -105,6 +105,10 @@ class GASettings:
                               "individuals on fresh photons each generation, raise sigma when the ranks "
                               "are noise")
 
+    guide: bool = setting(False, None, "portfolio: the light guide's bottom is one more gene, moved "
+                          "within what keeps it clear of the window and the reflector (the paper's "
+                          "X-ARAPUCA step); needs a [guide]")
+
     def generations_to_run(self) -> int:
         """ga and cmaes: generations after the initial one (`generations`, or from `evaluations`)."""
         if self.generations:
@@ -113,6 +117,10 @@ class GASettings:
 
     @staticmethod
     def validate_against(s: "GASettings", design) -> tuple[str, str] | None:
+        if s.guide and getattr(design, "guide", None) is None and design is not None:
+            return "guide", "true needs a [guide] section (the light guide to move)"
+        if s.guide and s.optimizer != "portfolio":
+            return "guide", f"the guide gene is the portfolio optimiser's, not {s.optimizer}'s"
         if s.photons % s.batches:
             return "photons", f"{s.photons} photons do not split into batches = {s.batches} equal groups"
         if s.elites >= s.population:

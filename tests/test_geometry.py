@@ -370,3 +370,23 @@ def test_ga_clipped_surface_shapes(tmp_path):
     assert len(idx) == len(xy)
     assert np.abs(locs[:, 2] - res.surface(xy[idx, 0], xy[idx, 1])).max() <= g.mesh_tolerance
     assert locs[:, 2].max() <= H + 1e-5 and locs[:, 2].min() >= hf.z.min() - 1e-5
+
+
+def test_a_buildable_surface_is_fitted_through_its_nodes_not_smoothed():
+    # a quintic-ish surface within the slope and curvature limits, clipped at the box top:
+    # smoothing it to the default 0.1 mm RMS would move a resonance off its optimum
+    x, y = np.linspace(0, 100, 64), np.linspace(0, 80, 64)
+    X, Y = np.meshgrid(x, y)
+    u, v = X / 50 - 1, Y / 40 - 1
+    z = 16 + 0.5 * u - 4.0 * u**2 + 0.8 * u**3 * v**2 - 3.0 * v**2 + 0.6 * u**5
+    hf = Heightfield(x, y, np.clip(z, 0.3, 15.0))
+    assert np.mean(hf.z >= 15.0) > 0.02                       # a clipped plateau at the top
+    exact = smooth_heightfield(hf, 0.1, 15.0, (), 1.0, 50.0, 2.0)
+    assert exact.surface.spline is not None and exact.exact
+    assert exact.departure_max <= 0.005 + 1e-9
+    # without the limits (as before) the same surface is smoothed to its tolerance
+    smoothed = smooth_heightfield(hf, 0.1, 15.0, (), 1.0, 50.0, None)
+    assert not smoothed.exact and smoothed.departure_rms > 0.02
+    # a rough surface is not buildable as it is: smoothed
+    rough = Heightfield(x, y, np.clip(12 + np.random.default_rng(0).normal(0, 0.5, z.shape), 0.3, 15))
+    assert not smooth_heightfield(rough, 0.1, 15.0, (), 1.0, 50.0, 2.0).exact

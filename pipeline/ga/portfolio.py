@@ -15,7 +15,7 @@ measured on the generated zoo (benchmarks/design_zoo.py, docs/results.md).
    run from the best so far with a wider step and twice the population,
    IPOP style), each run with its own photon count that doubles, up to
    `photons`, whenever the population's spread falls to the binomial noise.
-   A run ends when its step is below 0.2 % of the box height or it stalls.
+   A run ends when its step is below 0.05 % of the box height or it stalls.
 4. **Race.**  The mean of every finished run and its best individual race
    on fresh photons (`race.py`); the winner is refined.
 5. **Refine.**  CMA-ES in the fine chromosome (degree < `surface.modes` per

@@ -39,15 +39,15 @@ def main() -> int:
 
     design = load_design(args.design)
     design = design.replace(ga=dataclasses.replace(
-        design.ga, population=args.population, photons=args.photons,
+        design.ga, optimizer="ga", population=args.population, photons=args.photons,
         generations=args.generations, retrace_photons=1000))
 
     traced = []
     inner = evaluate.LocalEvaluator.detected
 
-    def timed(self, zs, seed):
+    def timed(self, zs, seed, photons, scene=None):
         t = time.perf_counter()
-        out = inner(self, zs, seed)
+        out = inner(self, zs, seed, photons, scene)
         traced.append(time.perf_counter() - t)
         return out
 

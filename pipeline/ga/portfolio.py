@@ -74,7 +74,7 @@ WIDE_STEP = 0.15
 #: the best surfaces measured are planes, their efficiencies differ by less than the
 #: screen's noise, and a scan on common photons compares them as pairs.
 PLANE_LEVELS = 16
-PLANE_PHOTONS = 4
+PLANE_PHOTONS = 8
 #: Every this-many-th run is a wide run from the best so far with twice the population
 #: (doubling every second wide run), its step alternating WIDE_STEP and a third of it.
 WIDE_EVERY = 4

@@ -22,7 +22,9 @@ measured on the generated zoo (benchmarks/design_zoo.py, docs/results.md).
    axis), from the winner embedded exactly, with a small step, the higher
    orders smaller still; a run that ends early hands its mean to a new one.
 6. **Final race.**  The refined mean and best, the first race's winner and
-   the best plane race on fresh photons; the winner is the result,
+   the planes (the scan's best, each wall sensor's top edge) race on fresh
+   photons; the best plane is kept unless a challenger beats it, and the
+   winner is the result,
    and its race estimate (photons that did not choose it) is the selection
    fitness reported.
 
@@ -504,10 +506,31 @@ class Portfolio:
         elif self.phase == "refine":
             lead = self.race_leader
             refined = self.cand_genes[self.refine_first:]
-            self.cand_genes = np.concatenate([refined, self.race_genes[lead][None], self.plane_genes[None]])
+            planes, plane_labels = self._final_planes()
+            self.cand_genes = np.concatenate([refined, self.race_genes[lead][None], planes])
             self.cand_labels = (self.cand_labels[self.refine_first:]
-                                + [self.race_labels[lead], "best plane"])
+                                + [self.race_labels[lead]] + plane_labels)
             self._start_race("final")
+
+    def _final_planes(self) -> tuple[np.ndarray, list[str]]:
+        """The final race's planes: the scan's best and each wall sensor's top edge.
+
+        Near its best height a plane's efficiency changes by less than the
+        scan's paired noise, so the scan's argmax drifts to the luckiest of
+        several near-equal heights; the lowest plane that leaves a wall
+        sensor uncovered (the best measured for isotropic light) races
+        beside it on fresh photons.
+        """
+        H, low = self.height, float(self.limits.floor)
+        heights = [float(self.plane_genes[0])]
+        for s in design_sensors(self.design):
+            top = min(s.center[1] + s.size[1] / 2.0, H)
+            if s.face != "window" and top >= low and all(abs(top - h) > 1e-6 for h in heights):
+                heights.append(top)
+        genes = np.repeat(self.plane_genes[None], len(heights), axis=0)
+        genes[:, 1:self.fine.size] = 0.0
+        genes[:, 0] = heights
+        return genes, ["best plane"] + [f"plane at sensor top {h:.2f} mm" for h in heights[1:]]
 
     def _start_race(self, phase: str) -> None:
         self.phase = phase
@@ -535,11 +558,17 @@ class Portfolio:
     def _finish_race(self) -> None:
         lead = self.race.leader()
         if self.phase == "final":
-            # the plane is last; the leader is the best of n - 1 challengers: Bonferroni
+            # the planes are last; the best of them is the incumbent, and the leader of the
+            # others is the best of that many challengers: Bonferroni
             from scipy.stats import norm
 
-            z = float(norm.isf(PLANE_ALPHA / max(len(self.cand_genes) - 1, 1)))
-            lead = self.race.leader_over(len(self.cand_genes) - 1, z)
+            n_planes = sum(lab.startswith(("best plane", "plane at")) for lab in self.cand_labels)
+            first = len(self.cand_genes) - n_planes
+            est = self.race.estimates()
+            alive = [i for i in range(first, len(self.cand_genes)) if self.race.alive[i]]
+            plane = max(alive, key=lambda i: est[i]) if alive else first   # none alive: the leader
+            z = float(norm.isf(PLANE_ALPHA / max(first, 1)))
+            lead = self.race.leader_over(plane, z)
         est = self.race.estimates()
         self.log.append({"phase": self.phase, "run": "race", "winner": self.cand_labels[lead],
                          "estimates": {lab: (None if np.isnan(e) else float(e))

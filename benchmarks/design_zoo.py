@@ -362,8 +362,9 @@ def run_design(family: str, table: dict, methods, root: Path, force: bool, shape
 def summarize(docs: list[dict]) -> str:
     """Markdown: every design, then per family the median and worst ratio of ours to the best baseline."""
     methods = [m for m in METHODS if any(m in d["methods"] for d in docs)]
-    lines = ["| design | " + " | ".join(methods) + " | ours / best baseline | ours s |",
-             "|---|" + "---|" * (len(methods) + 2)]
+    lines = ["| design | " + " | ".join(methods) + " | ours / best baseline | ours s"
+             " | part (mesh engine) | smoothing max mm | shape, verify exit | paraboloid bound |",
+             "|---|" + "---|" * (len(methods) + 6)]
     ratios: dict[str, list[float]] = {}
     for d in docs:
         r = d["methods"]
@@ -372,7 +373,15 @@ def summarize(docs: list[dict]) -> str:
         ratio = r["ours"]["efficiency"] / max(base) if base and "ours" in r and max(base) > 0 else float("nan")
         ratios.setdefault(d["family"], []).append(ratio)
         secs = f"{r['ours']['seconds']:.0f}" if "ours" in r else "-"
-        lines.append(f"| {d['table']['name']} | " + " | ".join(row) + f" | {ratio:.3f} | {secs} |")
+        part = d.get("part", {})
+        eff = part.get("part_efficiency")
+        smooth = part.get("smoothing_departure_max_mm")
+        made = (f"{eff:.4f}" if eff is not None else "-",
+                f"{smooth:.3f}" if smooth is not None else "-",
+                f"{part['shape_exit']}, {part['verify_exit']}" if part else "-",
+                f"{d['paraboloid_bound']:.4f}" if d.get("paraboloid_bound") is not None else "-")
+        lines.append(f"| {d['table']['name']} | " + " | ".join(row) + f" | {ratio:.3f} | {secs} | "
+                     + " | ".join(made) + " |")
     lines += ["", "| family | designs | median ours / best baseline | worst |", "|---|---|---|---|"]
     for fam in FAMILIES:
         v = np.array(ratios.get(fam, []))
@@ -393,6 +402,8 @@ def main(argv=None) -> int:
     ap.add_argument("--shape", action="store_true", help="shape and verify ours (pipeline shape / verify)")
     ap.add_argument("--perfect", action="store_true",
                     help="the same zoo with every reflectivity 1 (the paper's mirrors)")
+    ap.add_argument("--summary", action="store_true",
+                    help="only tabulate the designs already run (no tracing)")
     args = ap.parse_args(argv)
     methods = [m for m in args.methods.split(",") if m]
     bad = [m for m in methods if m not in RUNNERS]
@@ -407,6 +418,11 @@ def main(argv=None) -> int:
     for i in pick:
         family, table = zoo[i]
         if family not in families:
+            continue
+        if args.summary:
+            path = root / f"{table['name']}.json"
+            if path.is_file():
+                docs.append(json.loads(path.read_text()))
             continue
         docs.append(run_design(family, table, methods, root, args.force, args.shape))
         ours = docs[-1]["methods"].get("ours", {})

@@ -222,3 +222,19 @@ def test_the_guide_gene_needs_a_guide_and_the_portfolio():
         design_from_dict({**CELL, "ga": {"guide": True}})
     with pytest.raises(DesignError, match="ga.guide"):
         design_from_dict({**GUIDED, "ga": {"guide": True, "optimizer": "ga"}})
+
+
+def test_the_final_race_holds_the_plane_at_each_wall_sensors_top_edge():
+    # near its best height a plane's efficiency is flat within the scan's noise: the
+    # lowest plane that leaves the sensor uncovered races beside the scan's best
+    from pipeline.ga.portfolio import Portfolio
+
+    design = design_from_dict(CELL | {"source": {"kind": "isotropic"}}, "cell")
+    opt = Portfolio(design, *_grid(design), np.random.default_rng(1))
+    opt.plane_genes = opt.plane_genes.copy()
+    opt.plane_genes[0] = 12.3
+    genes, labels = opt._final_planes()
+    assert labels[0] == "best plane" and labels[1].startswith("plane at sensor top")
+    z = opt.heights(genes)
+    assert np.allclose(z[0], 12.3) and np.allclose(z[1], 10.5, atol=0.01)    # planes (the skirt softened)
+    assert np.all(opt.limits.violation(z) == 0)

@@ -1,6 +1,7 @@
 """The optimiser stage end to end on tiny problems, with the real tracer."""
 
 import dataclasses
+import json
 import os
 import signal
 import subprocess
@@ -202,3 +203,12 @@ def test_cmaes_noise_handler_counts_its_reevaluations(tmp_path):
     b = optimize(quiet, tmp_path / "b")
     assert b.evaluations == 60
     assert a.evaluations == 60 + 2 * 3  # 2 + P/20 = 3 re-evaluations per pycma generation
+
+
+def test_a_comparison_without_spread_stays_strict_json():
+    # antenna-like: the best plane detects nothing, so every batch differs by the same amount
+    from pipeline.ga.run import _versus, _z
+
+    out = _versus(np.full(20, 0.99), np.zeros(20), 20_000)
+    json.dumps(out, allow_nan=False)              # no Infinity in surface.json
+    assert out["z"] is None and _z(out) == float("inf")

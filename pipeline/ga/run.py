@@ -363,8 +363,19 @@ def _versus(a: np.ndarray, b: np.ndarray, photons: int) -> dict:
     from pipeline.ga.race import paired_difference
 
     out = paired_difference(a, b)
+    if not np.isfinite(out["z"]):
+        # every batch differs by the same amount (e.g. a plane that detects nothing): no
+        # spread, no finite z; surface.json stays strict JSON (no Infinity), the sign is kept
+        out["z"], out["z_unbounded"] = None, ("above" if out["z"] > 0 else "below")
     return {"efficiency": float(b.mean()), "stderr": float(np.sqrt(max(b.mean() * (1 - b.mean()), 0) / photons)),
             **out}
+
+
+def _z(comparison: dict) -> float:
+    """A comparison's z, infinite where _versus recorded it as unbounded."""
+    if comparison["z"] is not None:
+        return comparison["z"]
+    return float("inf") if comparison["z_unbounded"] == "above" else float("-inf")
 
 
 def _finish(design, scene, opt, x, y, out_dir: Path) -> OptimizeResult:
@@ -400,8 +411,8 @@ def _finish(design, scene, opt, x, y, out_dir: Path) -> OptimizeResult:
     is_plane = bool(np.allclose(hf.z, limits.project(np.full_like(hf.z, level)), atol=1e-9))
     plane = _versus(per_batch[0], per_batch[2], ga.retrace_photons) | {"height": plane_height}
     if batches > 1:
-        plane["verdict"] = ("beats the best plane" if plane["z"] > 1.645 else
-                            "no better than the best plane" if plane["z"] > -1.645 else
+        plane["verdict"] = ("beats the best plane" if _z(plane) > 1.645 else
+                            "no better than the best plane" if _z(plane) > -1.645 else
                             "worse than the best plane")
     else:
         plane["verdict"] = "not tested (too few photons)"

@@ -173,6 +173,11 @@ def render(design, run: RunFiles, made: dict, stats: dict, notes: list) -> str:
         L.append(f"| optimised efficiency (surface.json) | {_fmt(sj.get('efficiency'))} +- "
                  f"{_fmt(sj.get('stderr'), 2)} ({sj.get('photons', '-')} photons) |")
         L.append(f"| generations / evaluations | {sj.get('generation', '-')} / {sj.get('evaluations', '-')} |")
+        plane = sj.get("versus_best_plane") or {}
+        if plane.get("verdict"):
+            # the isotropic question: did anything curved beat the best flat plane?
+            L.append(f"| against the best flat plane ({_fmt(plane.get('height'), 3)} mm: "
+                     f"{_fmt(plane.get('efficiency'))}, same photons) | {plane['verdict']} |")
     if run.history is not None and run.history["generation"].size:
         h = run.history
         L.append(f"| best fitness, generation 0 -> {int(h['generation'][-1])} | "

@@ -209,6 +209,6 @@ def test_a_comparison_without_spread_stays_strict_json():
     # antenna-like: the best plane detects nothing, so every batch differs by the same amount
     from pipeline.ga.run import _versus, _z
 
-    out = _versus(np.full(20, 0.99), np.zeros(20), 20_000)
+    out = _versus(np.ones(20), np.zeros(20), 20_000)
     json.dumps(out, allow_nan=False)              # no Infinity in surface.json
     assert out["z"] is None and _z(out) == float("inf")

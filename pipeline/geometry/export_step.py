@@ -126,7 +126,13 @@ def build_step_solid(layout: Layout, face, back):
     L = layout
     W, D = L.width, L.depth
     z_big = L.z_top + 1.0
-    depth = z_big - L.z_low + 2.0
+    # the face's prism must reach above the part from the spline's lowest point: where the
+    # fit passes below the floor clip (censored nodes) it can dive far below z_low, and a
+    # shorter prism left a gap under the flange (a robust arapuca-parallel surface, a quarter
+    # of it on the floor: STEP -1.07 % against the STL). A B-spline lies above its lowest
+    # coefficient (convex hull), so that bounds it.
+    z_min = min(L.z_low, float(np.min(face.spline.tck[2])))
+    depth = z_big - z_min + 2.0
     s_face = spline_to_geom(face.spline)
     fits = {"optical_face": {
         "construction": "the smoothing spline's own knots and coefficients (exact, bicubic)",

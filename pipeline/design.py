@@ -6,7 +6,7 @@ sensors (`[[sensor]]`, an array of tables; one `[sensor]` table stays valid),
 `[optics] diffuse` and `medium_index`, `[optics.window]` (a mirror or a
 dichroic with its transmission table) and `[guide]` (an X-ARAPUCA light
 guide).  Stage sections (`[surface]`, `[ga]`, `[geometry]`, `[export]`,
-`[verify]`) are declared by their stages and all optional.  Every mistake is
+`[verify]`, `[tolerance]`) are declared by their stages and all optional.  Every mistake is
 a `DesignError` naming the file and the dotted key (a sensor of an array as
 ``sensor[i]``, counted from 0).
 """
@@ -31,6 +31,7 @@ from pipeline.schema import (
 )
 from pipeline.ga.settings import GASettings, SurfaceSettings
 from pipeline.geometry.settings import ExportSettings, GeometrySettings
+from pipeline.tolerance.settings import ToleranceSettings
 from pipeline.verify.settings import VerifySettings
 
 FACES = ("window", "x0", "x1", "y0", "y1")
@@ -153,6 +154,9 @@ class Design:
     geometry: GeometrySettings = field(default_factory=GeometrySettings)
     export: ExportSettings = field(default_factory=ExportSettings)
     verify: VerifySettings = field(default_factory=VerifySettings)
+    #: None when the file has no [tolerance] section: `pipeline verify` analyses tolerances only
+    #: for a design that asks (the others use `ToleranceSettings()`'s defaults)
+    tolerance: ToleranceSettings | None = None
     path: str = "<design>"
 
     def replace(self, **changes) -> "Design":
@@ -180,7 +184,10 @@ STAGE_SECTIONS = {
     "geometry": GeometrySettings,
     "export": ExportSettings,
     "verify": VerifySettings,
+    "tolerance": ToleranceSettings,
 }
+#: Stage sections that stay None when the file leaves them out (their presence switches something on).
+PRESENCE_SECTIONS = ("tolerance",)
 CONTRACT_SECTIONS = ("box", "sensor", "source", "optics", "guide")
 TOP_KEYS = ("name",) + CONTRACT_SECTIONS + tuple(STAGE_SECTIONS)
 
@@ -246,13 +253,14 @@ def design_from_dict(data: dict, source: str = "<design>") -> Design:
     stages = {
         key: parse_section(data.get(key, {}), cls, source, key)
         for key, cls in STAGE_SECTIONS.items()
+        if key in data or key not in PRESENCE_SECTIONS
     }
     design = Design(name=name, box=box, sensors=sensors, source=src, optics=optics, guide=guide,
                     path=source, **stages)
     for key, cls in STAGE_SECTIONS.items():
         # Cross-section checks (e.g. a grid that needs the box) live with the stage.
         validate = getattr(cls, "validate_against", None)
-        if validate is not None:
+        if validate is not None and key in stages:
             problem = validate(stages[key], design)
             if problem:
                 sub, text = problem

@@ -25,6 +25,8 @@ COMMANDS = {
     "optimize": ("pipeline.cli.optimize", "optimise the reflector heightfield (GA or CMA-ES)"),
     "shape": ("pipeline.cli.shape", "smooth a surface and export the printable part (STL, 3MF, STEP)"),
     "verify": ("pipeline.cli.verify", "re-trace an exported part and check it is printable"),
+    "tolerance": ("pipeline.cli.tolerance", "efficiency of an exported part as printed and mounted: "
+                  "offsets, tilts, warp, layers, finish"),
     "run": ("pipeline.cli.run", "optimize, shape and verify a design end to end"),
     "report": ("pipeline.cli.report", "rebuild report.md and its figures from a run folder"),
     "check": ("pipeline.cli.check", "regression checks on the committed designs"),

@@ -154,6 +154,11 @@ def build_report(design, run_dir, settings: ReportSettings | None = None) -> Pat
         figures.photon_paths(paths, hf, design.box, sensor_corners(design), folder / "paths.png")
         made["paths"] = "paths.png"
 
+    if run.tolerance and run.tolerance.get("cases"):   # issue 12: efficiency against each tolerance
+        limit = (design.tolerance.min_efficiency if design.tolerance is not None else 0.0)
+        figures.tolerance_curves(run.tolerance, folder / "tolerance.png", limit)
+        made["tolerance"] = "tolerance.png"
+
     text = render(design, run, made, stats, notes)
     write_text(folder / REPORT, text)
     log.info("wrote %s (%d figures)", folder / REPORT, len(made))
@@ -217,6 +222,8 @@ def render(design, run: RunFiles, made: dict, stats: dict, notes: list) -> str:
         for name, ch in v["checks"].items():
             res = {True: "pass", False: "**FAIL**", None: "skipped"}[ch.get("pass")]
             L.append(f"| {name} | {_fmt(ch.get('value'))} {ch.get('unit', '')} | {_fmt(ch.get('limit'))} | {res} |")
+    if run.tolerance:
+        L += tolerance_section(run.tolerance)
     captions = {
         "convergence": "Convergence: best and mean (+- std) selection fitness per generation.",
         "surface-map": "The optimised heightfield, height map (sensor in red when on the window).",
@@ -228,6 +235,9 @@ def render(design, run: RunFiles, made: dict, stats: dict, notes: list) -> str:
         "fates": "Where the light goes: the fate of every photon (detected, escaped, absorbed where, lost at "
                  "the reflection cap), on the optimised surface and, when verified, on the exported part.",
         "paths": "A few photon paths in the box.",
+        "tolerance": "Efficiency against each tolerance, one at a time (error bars: paired standard errors "
+                     "against the nominal part), and the band from p5 to the median of the random parts "
+                     "(every tolerance at once).",
     }
     L += ["", "## Figures", ""]
     for key, file in made.items():
@@ -236,3 +246,25 @@ def render(design, run: RunFiles, made: dict, stats: dict, notes: list) -> str:
         L += ["## Skipped", ""] + [f"- {n}" for n in notes] + [""]
     L += ["Rebuild with `pipeline report DIR` (the figures are recomputed from the files with fixed seeds).", ""]
     return "\n".join(L)
+
+
+def tolerance_section(t: dict) -> list[str]:
+    """report.md's table of the tolerance analysis (tolerance.json or verify.json's `tolerance`)."""
+    from pipeline.tolerance.analysis import case_name
+
+    n = t["nominal"]
+    L = ["", "## Tolerances (the part as printed and mounted)", "",
+         f"Mesh engine, {t['photons']} photons per part, every part on the nominal's photons (paired); "
+         "docs/tolerance.md.", "",
+         "| case | efficiency | paired difference |", "|---|---|---|",
+         f"| nominal | {n['efficiency']:.4f} +- {n['stderr']:.4f} | -- |"]
+    for c in t["cases"]:
+        L.append(f"| {case_name(c)} | {c['efficiency']:.4f} +- {c['stderr']:.4f} | "
+                 f"{c['difference']:+.4f} +- {c['difference_stderr']:.4f} |")
+    if t.get("samples"):
+        L.append(f"| {len(t['samples'])} random parts, every tolerance at once | p5 {t['p5']:.4f}, "
+                 f"median {t['median']:.4f}, worst {t['worst']:.4f} | -- |")
+    ch = t.get("check")
+    if ch:
+        L += ["", "Check: " + ("pass" if ch["pass"] else f"**FAIL** ({ch.get('note', '')})") + f" -- {ch['rule']}."]
+    return L

@@ -242,3 +242,48 @@ def where_the_light_goes(series: dict, path) -> None:
     ax.legend(loc="lower right")
     ax.grid(alpha=0.3, axis="x")
     _save(fig, path)
+
+
+def tolerance_curves(doc: dict, path, min_efficiency: float = 0.0) -> None:
+    """Efficiency (+- paired error) against each tolerance of a tolerance analysis (tolerance.json).
+
+    One panel per kind; the nominal part is the point at the design's value
+    (0 for the offsets, tilts, warp and layers); the random parts' p5 and
+    median are drawn across every panel; `min_efficiency`, when set, as a line.
+    """
+    import math
+
+    nominal = doc["nominal"]["efficiency"]
+    kinds = list(dict.fromkeys(c["kind"] for c in doc["cases"]))
+    n = max(len(kinds), 1)
+    cols = min(n, 4)
+    rows = math.ceil(n / cols)
+    fig = _figure(3.0 * cols + 0.6, 2.6 * rows + 0.6)
+    axes = fig.subplots(rows, cols, squeeze=False).ravel()
+    base = {"diffuse": None, "reflectivity": None}
+    for ax, kind in zip(axes, kinds):
+        cases = [c for c in doc["cases"] if c["kind"] == kind]
+        at = base.get(kind, 0.0)
+        if at is None:   # the finish cases start from the design's value: the nominal sits there
+            at = cases[0]["value"] - (cases[1]["value"] - cases[0]["value"]) if len(cases) > 1 else None
+        pts = [(c["value"], c["efficiency"], c["difference_stderr"]) for c in cases]
+        if at is not None:
+            pts.append((at, nominal, 0.0))
+        pts.sort()
+        x, y, e = (np.array(v) for v in zip(*pts))
+        ax.errorbar(x, y, yerr=e, marker="o", ms=4, lw=1.2, capsize=2, color="C0")
+        ax.axhline(nominal, color="k", lw=0.8, ls=":", label="nominal")
+        if doc.get("p5") is not None:
+            ax.axhspan(doc["p5"], doc["median"], color="C1", alpha=0.2, label="random parts: p5 - median")
+        if min_efficiency > 0:
+            ax.axhline(min_efficiency, color="C3", lw=1, ls="--", label="min_efficiency")
+        unit = cases[0]["unit"]
+        ax.set_xlabel(f"{kind} ({unit})")
+        ax.set_ylabel("efficiency")
+        ax.set_ylim(0.0, min(1.02, max(1e-3, 1.1 * max(float(y.max()), nominal))))
+        ax.grid(alpha=0.3)
+    for ax in axes[len(kinds):]:
+        ax.set_visible(False)
+    axes[0].legend(loc="lower left", fontsize=7)
+    fig.suptitle(f"efficiency against each tolerance ({doc['photons']} paired photons per part)")
+    _save(fig, path)

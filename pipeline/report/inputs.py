@@ -26,6 +26,7 @@ class RunFiles:
     geometry: dict | None = None
     verify: dict | None = None
     initial: object = None          # Heightfield, if the run saved its initial best
+    tolerance: dict | None = None   # the tolerance analysis: verify.json's, else tolerance.json
     notes: list = field(default_factory=list)
 
 
@@ -67,6 +68,10 @@ def read_run(design, folder: Path) -> RunFiles:
     run.verify = read_json(folder / "verify.json")
     if run.verify is None:
         run.notes.append("verify.json missing: no verification summary")
+    run.tolerance = (run.verify or {}).get("tolerance") or read_json(folder / "tolerance.json")
+    if run.tolerance is None:
+        run.notes.append("no tolerance analysis (verify.json without one, no tolerance.json): no tolerance "
+                         "plot (add [tolerance] to the design, or run pipeline tolerance)")
     for name in INITIAL_NAMES:
         if (folder / name).is_file():
             run.initial = load_surface(folder / name, box.width, box.depth, box.height)

@@ -142,6 +142,10 @@ def summary(doc: dict) -> str:
                      f"({doc['claimed_photons']} photons, {doc['claim_source']});  z = {doc['z']:+.2f}")
     else:
         lines.append("  claimed     - (no surface.json / geometry.json next to the mesh)")
+    if doc.get("tolerance"):   # issue 12: the part as printed and mounted
+        from pipeline.tolerance.analysis import headline
+
+        lines.append("  tolerance   " + headline(doc["tolerance"]))
     for name, ch in doc["checks"].items():
         state = {True: "ok  ", False: "FAIL", None: "skip"}[ch["pass"]]
         what = ch.get("skipped") or f"{_fmt(ch['value'])} {ch['unit']} (limit {_fmt(ch['limit'])})"

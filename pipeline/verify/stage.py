@@ -5,7 +5,9 @@
 
 Loads the exported part (STL, 3MF, ... through trimesh; STEP through OCP),
 re-traces it with the mesh engine, compares with the claim found next to it,
-runs every printability check, and returns what verify.json holds.  A bad
+runs every printability check and, for a design with a `[tolerance]`
+section, the tolerance analysis (and its check when the section sets a
+threshold), and returns what verify.json holds.  A bad
 part is a failed check in the result, never an exception; unreadable input
 is an `InputError` (and nothing is written).
 """
@@ -185,7 +187,17 @@ def verify(design, mesh_path, photons: int | None = None, seed: int | None = Non
     timings["retrace_s"] = time.perf_counter() - t0
     checks = efficiency_checks(result, claims, v) | checks
 
+    t0 = time.perf_counter()
+    from pipeline.tolerance.stage import verify_tolerance
+
+    tolerance_doc, tolerance_check = verify_tolerance(design, mesh, path, fmt, claims["geometry"])
+    if tolerance_check is not None:
+        checks["tolerance"] = tolerance_check
+    timings["tolerance_s"] = time.perf_counter() - t0
+
     doc = verify_document(design, path, fmt, mesh, result, claims, checks, timings)
+    if tolerance_doc is not None:
+        doc["tolerance"] = tolerance_doc
     if engine == "geant4":
         doc["gdml"] = {"file": result.extra.get("gdml"), "source": result.extra.get("gdml_source")}
     if write:

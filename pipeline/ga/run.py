@@ -194,10 +194,14 @@ def fingerprint(design) -> dict:
         budget += ("evaluations",)
     for key in budget:
         ga.pop(key)
-    return json.loads(json.dumps({
+    fp = {
         "box": dataclasses.asdict(design.box), "sensor": dataclasses.asdict(design.sensor),
         "source": dataclasses.asdict(design.source), "optics": dataclasses.asdict(design.optics),
-        "surface": dataclasses.asdict(design.surface), "ga": ga}))
+        "surface": dataclasses.asdict(design.surface), "ga": ga}
+    if design.ga.objective == "robust":   # issue 12: the tolerance model is part of the objective
+        from pipeline.ga.robust import model_fingerprint
+        fp["tolerance"] = model_fingerprint(design)
+    return json.loads(json.dumps(fp))
 
 
 def _grid(design) -> tuple[np.ndarray, np.ndarray]:
@@ -292,8 +296,12 @@ def optimize(design, out_dir: str | Path, *, resume: bool = False, workers: int 
     if own_evaluator:
         from pipeline.ga.evaluate import make_evaluator
         try:
-            evaluator = make_evaluator(scene, x, y, ga.photons, ga.batches,
-                                       workers=workers, scheduler=scheduler)
+            if ga.objective == "robust":   # issue 12: the robust objective wraps the evaluator
+                from pipeline.ga.robust import make_robust_evaluator
+                evaluator = make_robust_evaluator(design, x, y, workers=workers, scheduler=scheduler)
+            else:
+                evaluator = make_evaluator(scene, x, y, ga.photons, ga.batches,
+                                           workers=workers, scheduler=scheduler)
         except (OSError, TimeoutError) as exc:
             raise InputError("command line", "--scheduler", f"cannot reach {scheduler}: {exc}") from None
 

@@ -67,6 +67,12 @@ class GASettings:
     optimizer: str = setting("portfolio", one_of("portfolio", "ga", "cmaes"),
                              "portfolio (ours: physical families, coarse-to-fine CMA-ES restarts, races "
                              "on fresh photons), ga (the paper's operators) or cmaes (pycma, a baseline)")
+    # issue 12 (pipeline/ga/robust.py): what the fitness is
+    objective: str = setting("nominal", one_of("nominal", "robust"),
+                             "nominal: the efficiency of the surface as designed; robust: its mean "
+                             "efficiency over random parts of the [tolerance] model (mounting offset, "
+                             "tilts, warp, the reflector's finish as built), one part per batch, on "
+                             "common photons (docs/tolerance.md)")
     evaluations: int = setting(5000, at_least(1), "fitness evaluations the run may spend (every "
                                "optimizer; ga and cmaes: population x (generations + 1) unless "
                                "generations is set)")

@@ -107,6 +107,13 @@ SECTIONS = [
     ("guide", Guide, "optional: an X-ARAPUCA light guide, a slab across the whole box", None),
 ]
 
+#: Stage sections whose note says more than "optional".
+STAGE_NOTES = {
+    "tolerance": "optional: `pipeline verify` analyses tolerances only for a design that has this section; "
+                 "`pipeline tolerance` and `[ga] objective = \"robust\"` use these defaults without it; "
+                 "[tolerance.md](tolerance.md)",
+}
+
 #: Sub-tables documented as their own sections, not as rows of their parent.
 _SUBTABLES = ("reflectivity", "diffuse", "window")
 
@@ -131,7 +138,7 @@ def _fmt(default) -> str:
 
 def render() -> str:
     parts = [HEADER]
-    sections = SECTIONS + [(name, cls, "optional (stage section)", None)
+    sections = SECTIONS + [(name, cls, STAGE_NOTES.get(name, "optional (stage section)"), None)
                            for name, cls in STAGE_SECTIONS.items()]
     for name, cls, note, rows in sections:
         title = f"`[{name}]` ({note})" if name else "top level"

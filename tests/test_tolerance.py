@@ -173,6 +173,11 @@ def test_verify_runs_the_analysis_and_its_check_names_the_case(part, tmp_path, c
             assert "tolerance" in doc["failures"] and "FAILED tolerance" in err
             failing = [f["case"] for f in check["failing"]]
             assert any(name.startswith("warp") for name in failing), failing   # the warp costs it 6-9 %
+    # the report draws efficiency against each tolerance from verify.json's analysis
+    from pipeline.report import build_report
+
+    report = build_report(load_design(design_path), tmp_path / f"m{m}")
+    assert (tmp_path / f"m{m}" / "tolerance.png").is_file() and "## Tolerances" in report.read_text()
     # no [tolerance] section: no analysis, no check
     design = load_design(hv.write_design(tmp_path / "plain"))
     from pipeline.verify.stage import verify
@@ -181,12 +186,42 @@ def test_verify_runs_the_analysis_and_its_check_names_the_case(part, tmp_path, c
     assert "tolerance" not in doc and "tolerance" not in doc["checks"]
 
 
+def test_the_check_holds_every_case_and_the_p5_to_its_thresholds():
+    from pipeline.tolerance.analysis import check
+
+    def case(kind, value, eff, diff_err):
+        return {"kind": kind, "value": value, "unit": "mm", "efficiency": eff, "stderr": 0.002,
+                "difference": eff - 0.9, "difference_stderr": diff_err}
+
+    doc = {"nominal": {"efficiency": 0.9, "stderr": 0.002},
+           "cases": [case("offset", -0.3, 0.80, 0.003), case("offset", 0.3, 0.895, 0.003),
+                     case("warp", 0.3, 0.805, 0.004)],
+           "samples": [{"efficiency": e, "stderr": 0.002, "difference_stderr": 0.003} for e in
+                       (0.7, 0.85, 0.86, 0.88)], "p5": 0.7225}
+    assert check(doc, ToleranceSettings(), 3.0) is None                       # no threshold: no check
+    loss = check(doc, ToleranceSettings(max_loss=0.1), 3.0)   # 10 % of 0.9 = 0.09, + 3 x paired error
+    assert [f["case"] for f in loss["failing"]] == ["offset -0.3 mm", "p5 of 4 random parts"]
+    assert loss["pass"] is False and loss["limit"] == pytest.approx(0.81) and loss["value"] == 0.7225
+    low = check(doc, ToleranceSettings(min_efficiency=0.7), 3.0)
+    assert low["pass"] is True and low["failing"] == []
+
+
 def test_tolerance_bad_input_exits_2(part, tmp_path, capsys):
     folder, design_path, _ = part
     for argv, key in ((["--photons", "0"], "--photons"), (["--samples", "-1"], "--samples")):
         rc = main(["tolerance", str(design_path), "--mesh", str(folder / "reflector.stl"), *argv])
         _, err = capsys.readouterr()
         assert rc == 2 and key in err and len(err.strip().splitlines()) == 1
+    # a geometry.json whose print transform is not a rigid motion: one line naming the key
+    import shutil
+
+    shutil.copy(folder / "reflector.stl", tmp_path / "reflector.stl")
+    geometry = json.loads((folder / "geometry.json").read_text())
+    geometry["print_copy"]["transform"] = [[2, 0, 0, 0], [0, 1, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1]]
+    (tmp_path / "geometry.json").write_text(json.dumps(geometry))
+    rc = main(["tolerance", str(design_path), "--mesh", str(tmp_path / "reflector.stl")])
+    _, err = capsys.readouterr()
+    assert rc == 2 and "print_copy.transform" in err and not (tmp_path / "tolerance.json").exists()
     bad = tmp_path / "bad.stl"
     bad.write_bytes(b"not a mesh")
     rc = main(["tolerance", str(design_path), "--mesh", str(bad)])

@@ -99,3 +99,33 @@ def test_a_robust_run_ends_to_end_and_resumes_only_its_own_model(tmp_path):
     nominal = design.replace(ga=dataclasses.replace(design.ga, objective="nominal"))
     with pytest.raises(InputError, match="other design"):
         optimize(nominal, tmp_path / "out", resume=True)
+
+
+def test_the_portfolio_guide_requests_reach_the_tracer_with_the_moved_guide():
+    """`[ga] guide`: `samples(..., guides)` hands each group its scene; the robust wrapper keeps the
+    finish as built, passes that scene on, and keeps the perturbed parts above the moved guide."""
+    from pipeline.ga.evaluate import Evaluator
+
+    class Recorder(Evaluator):
+        calls = []
+
+        def detected(self, zs, seed, photons, scene=None):
+            self.calls.append((zs.copy(), scene))
+            return np.zeros((zs.shape[0], self.batches), dtype=np.int64)
+
+    design = load_design(ROOT / "designs" / "xarapuca-cell.toml")
+    design, _ = _robust(design, ToleranceSettings(offset=0.3), photons=200, batches=2)
+    x = np.linspace(0, design.box.width, 8)
+    y = np.linspace(0, design.box.depth, 8)
+    inner = Recorder(as_built_scene(design, Scene.from_design(design)), x, y, 100, 1)
+    ev = RobustEvaluator(design, inner, 2)
+    g = design.guide
+    low, high = g.bottom, g.bottom + 1.0
+    zs = np.full((3, 8, 8), g.bottom + g.thickness + 0.01)      # a hair above the design's guide
+    zs[2] += 1.0                                                # ... and above the moved one
+    ev.samples(zs, 9, 200, guides=np.array([low, low, high]))
+    for heights, scene in inner.calls:
+        assert scene.r_reflector <= 0.98 and scene.diffuse_reflector >= 0.05   # the finish as built
+        assert heights.min() > scene.guide.top                  # never inside its own guide
+    moved = [s.guide.bottom for _, s in inner.calls]
+    assert sorted(set(moved)) == [low, high] and len(inner.calls) == 4   # 2 guides x 2 parts

@@ -89,19 +89,29 @@ class RobustEvaluator(Evaluator):
         """The request's M random parts (a pure function of its seed)."""
         return [robust_part(p, self.settings) for p in tm.random_parts(self.settings, self.batches, seed)]
 
-    def heights(self, zs: np.ndarray, part: tm.Perturbation, seed: int) -> np.ndarray:
-        """Heightfields ``(P, ny, nx)`` as part `part` of the request seeded `seed` has them."""
-        warp = tm.warp_field(self.settings, self.design, part.warp_index, seed) if part.warp else None
-        return tm.perturb_heights(zs, self.x, self.y, part, self.design, warp)
+    def heights(self, zs: np.ndarray, part: tm.Perturbation, seed: int, design=None) -> np.ndarray:
+        """Heightfields ``(P, ny, nx)`` as part `part` of the request seeded `seed` has them
+        (`design`: the evaluator's, or one whose light guide the portfolio moved)."""
+        design = self.design if design is None else design
+        warp = tm.warp_field(self.settings, design, part.warp_index, seed) if part.warp else None
+        return tm.perturb_heights(zs, self.x, self.y, part, design, warp)
 
-    def detected(self, zs, seed, photons):
+    def detected(self, zs, seed, photons, scene=None):
         per_part = photons // self.batches
         if per_part < self.inner.batches:
             raise ValueError(f"expected at least {self.inner.batches} photons per part, got {per_part} "
                              f"({photons} photons over {self.batches} parts)")
+        design = self.design
+        if scene is not None and scene.guide is not None and self.design.guide is not None:
+            # [ga] guide: `samples` hands the as-built scene with the guide moved; a perturbed
+            # part is kept above that guide, not the design's
+            from pipeline.ga.guide import design_with_guide
+
+            design = design_with_guide(self.design, scene.guide.bottom)
         out = np.empty((zs.shape[0], self.batches), dtype=np.int64)
         for m, part in enumerate(self.parts(seed)):
-            det = self.inner.detected(self.heights(zs, part, seed), _seed(seed, KEY_PHOTONS, m), per_part)
+            det = self.inner.detected(self.heights(zs, part, seed, design), _seed(seed, KEY_PHOTONS, m),
+                                      per_part, scene)
             out[:, m] = np.asarray(det).sum(axis=1)
         return out
 

@@ -178,6 +178,16 @@ def test_verify_runs_the_analysis_and_its_check_names_the_case(part, tmp_path, c
 
     report = build_report(load_design(design_path), tmp_path / f"m{m}")
     assert (tmp_path / f"m{m}" / "tolerance.png").is_file() and "## Tolerances" in report.read_text()
+    # a threshold whose analysis is off (photons = 0): the check did not run, and that is no PASS
+    design_path = hv.write_design(tmp_path / "off")
+    design_path.write_text(design_path.read_text() + "\n[tolerance]\nphotons = 0\nmin_efficiency = 0.5\n")
+    rc = main(["verify", str(design_path), "--mesh", str(folder / "reflector.stl"), "--out",
+               str(tmp_path / "off"), "--json"])
+    out, err = capsys.readouterr()
+    doc = json.loads(out)
+    assert rc == 1 and doc["pass"] is False and "tolerance" not in doc
+    assert doc["checks"]["tolerance"]["pass"] is None and doc["checks"]["tolerance"]["status"] == "not run"
+    assert "NOT RUN tolerance" in err and "photons = 0" in err
     # no [tolerance] section: no analysis, no check
     design = load_design(hv.write_design(tmp_path / "plain"))
     from pipeline.verify.stage import verify

@@ -50,4 +50,6 @@ def run(args) -> int:
         print(summary(doc))
     for line in failure_lines(doc):
         print(f"pipeline verify: {line}", file=sys.stderr)
+    for name in doc.get("not_run", []):   # issue 12: a check asked for that did not run fails the verdict
+        print(f"pipeline verify: NOT RUN {name}: {doc['checks'][name].get('skipped', '')}", file=sys.stderr)
     return 0 if doc["pass"] else 1

@@ -139,7 +139,7 @@ def verify_tolerance(design, mesh, path: Path, fmt: str, geometry: dict | None):
     if s.photons < 1:
         if not s.checked:
             return None, None
-        return None, {"value": None, "limit": None, "pass": None, "unit": "efficiency", "rule": "",
-                      "skipped": "[tolerance] photons = 0: the analysis was not run"}
+        return None, {"value": None, "limit": None, "pass": None, "status": "not run", "unit": "efficiency",
+                      "rule": "", "skipped": "[tolerance] photons = 0: the analysis was not run"}
     doc = run_analysis(design, mesh, Path(path), fmt, geometry)
     return doc, doc.get("check")

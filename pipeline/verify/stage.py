@@ -198,6 +198,11 @@ def verify(design, mesh_path, photons: int | None = None, seed: int | None = Non
     doc = verify_document(design, path, fmt, mesh, result, claims, checks, timings)
     if tolerance_doc is not None:
         doc["tolerance"] = tolerance_doc
+    if tolerance_check is not None and tolerance_check["pass"] is None:
+        # issue 12: a tolerance check the design asks for that did not run is no PASS
+        # (the one verdict rule of issue 11: every check that applies ran and passed)
+        doc["pass"] = False
+        doc["not_run"] = sorted(set(doc.get("not_run", [])) | {"tolerance"})
     if engine == "geant4":
         doc["gdml"] = {"file": result.extra.get("gdml"), "source": result.extra.get("gdml_source")}
     if write:

@@ -1,7 +1,7 @@
 """Nominal against robust designs under the same tolerance analysis (docs/results.md, issue 12).
 
     python benchmarks/robust_designs.py                       # arapuca-parallel and antenna
-    python benchmarks/robust_designs.py --designs antenna     # one of them
+    python benchmarks/robust_designs.py --designs antenna     # one (any committed design)
     python benchmarks/robust_designs.py --reuse               # skip runs already in exports/robust/
 
 For each committed design: `pipeline optimize` with `[ga] objective =
@@ -53,7 +53,13 @@ def run_one(name: str, objective: str, out: Path, reuse: bool) -> dict:
         row["optimize_s"] = time.perf_counter() - t0
         row["load_after_optimize"] = _load()
     if not (reuse and (out / "reflector.stl").is_file()):
-        shape(design, optimized_surface(design, out), out, source=str(out / "surface.npz"))
+        # the analysis traces the STL (and reads the print copy's transform from geometry.json):
+        # no STEP or GDML needed (the STEP of the robust arapuca-parallel surface missed its 1 %
+        # volume check, -1.07 %: a geometry matter, not this comparison's)
+        part = design.replace(export=dataclasses.replace(design.export, step=False, gdml=False))
+        shape(part, optimized_surface(design, out), out, source=str(out / "surface.npz"))
+    history = (out / "history.csv").read_text().strip().splitlines()
+    row["search_s"] = float(history[-1].split(",")[-1])   # the optimiser's own clock (history.csv)
     sj = json.loads((out / "surface.json").read_text())
     row |= {"surface": sj["efficiency"], "surface_stderr": sj["stderr"],
             "selection_fitness": sj["made_by"]["selection_fitness"]}
@@ -75,7 +81,7 @@ def optimized_surface(design, out: Path):
 
 def table(rows: list[dict]) -> str:
     lines = ["| design | objective | surface (200k fresh photons) | part, as designed | worst mounting/warp/finish case | "
-             "random parts, smoothed face: p5 / median / worst | random parts, printed 0.2 mm face up: median | optimize, s |",
+             "random parts, smoothed face: p5 / median / worst | random parts, printed 0.2 mm face up: median | optimize, s (search loop) |",
              "|---|---|---|---|---|---|---|---|"]
     for r in rows:
         s, p = r["smoothed"], r["printed"]
@@ -84,13 +90,14 @@ def table(rows: list[dict]) -> str:
             f"| {r['design']} | {r['objective']} | {r['surface']:.4f} +- {r['surface_stderr']:.4f} | "
             f"{s['nominal']:.4f} | {w['kind']} {w['value']:+.3g} {w['unit']}: {w['efficiency']:.4f} | "
             f"{s['p5']:.4f} / {s['median']:.4f} / {s['worst']:.4f} | {p['median']:.4f} | "
-            f"{r.get('optimize_s', float('nan')):.0f} |")
+            f"{r.get('optimize_s', float('nan')):.0f} ({r['search_s']:.0f}) |")
     return "\n".join(lines)
 
 
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    p.add_argument("--designs", nargs="+", default=list(DESIGNS), choices=DESIGNS)
+    committed = sorted(f.stem for f in (ROOT / "designs").glob("*.toml"))
+    p.add_argument("--designs", nargs="+", default=list(DESIGNS), choices=committed)
     p.add_argument("--out", default=str(ROOT / "exports" / "robust"))
     p.add_argument("--reuse", action="store_true", help="keep optimiser runs and parts already there")
     args = p.parse_args(argv)

@@ -54,8 +54,7 @@ def run_one(name: str, objective: str, out: Path, reuse: bool) -> dict:
         row["load_after_optimize"] = _load()
     if not (reuse and (out / "reflector.stl").is_file()):
         # the analysis traces the STL (and reads the print copy's transform from geometry.json):
-        # no STEP or GDML needed (the STEP of the robust arapuca-parallel surface missed its 1 %
-        # volume check, -1.07 %: a geometry matter, not this comparison's)
+        # no STEP or GDML needed, so none is built (they are the slow part of shape)
         part = design.replace(export=dataclasses.replace(design.export, step=False, gdml=False))
         shape(part, optimized_surface(design, out), out, source=str(out / "surface.npz"))
     history = (out / "history.csv").read_text().strip().splitlines()

@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -390,3 +392,24 @@ def test_a_buildable_surface_is_fitted_through_its_nodes_not_smoothed():
     # a rough surface is not buildable as it is: smoothed
     rough = Heightfield(x, y, np.clip(12 + np.random.default_rng(0).normal(0, 0.5, z.shape), 0.3, 15))
     assert not smooth_heightfield(rough, 0.1, 15.0, (), 1.0, 50.0, 2.0).exact
+
+
+def test_step_of_a_surface_a_quarter_on_the_floor_keeps_the_stls_volume(tmp_path):
+    """A robust arapuca-parallel surface (issue 12) with a quarter of its nodes on the floor.
+
+    The exact fit leaves those nodes to the floor plane and the spline dives below it
+    between them; the face's prism then fell short of the flange and the STEP lost
+    1.07 % of the STL's volume (shape refused the part).
+    """
+    from pipeline.design import load_design
+    from pipeline.surface_io import load_surface
+
+    root = Path(__file__).resolve().parents[1]
+    design = load_design(root / "designs" / "arapuca-parallel.toml")
+    design = design.replace(geometry=dataclasses.replace(design.geometry, efficiency_photons=0),
+                            export=dataclasses.replace(design.export, gdml=False))
+    hf = load_surface(Path(__file__).parent / "data" / "arapuca-parallel-robust.npz",
+                      design.box.width, design.box.depth, design.box.height)
+    info = shape(design, hf, tmp_path, source="robust")
+    assert info["smoothing"]["clipped_input_nodes"]["floor"] > 0.2
+    assert abs(info["step"]["volume_vs_stl_rel"]) < 1e-3

@@ -413,3 +413,21 @@ def test_step_of_a_surface_a_quarter_on_the_floor_keeps_the_stls_volume(tmp_path
     info = shape(design, hf, tmp_path, source="robust")
     assert info["smoothing"]["clipped_input_nodes"]["floor"] > 0.2
     assert abs(info["step"]["volume_vs_stl_rel"]) < 1e-3
+
+
+def test_step_of_a_plane_just_below_a_sensor_top_keeps_the_stls_volume(tmp_path):
+    """The optimiser's plane result a little below a wall sensor's top edge, its skirt raised.
+
+    Most of the fit lies exactly on the floor plane; a clip box coplanar with it made
+    the STEP boolean drop a third of the part (xarapuca-cell: -32.8 %).
+    """
+    from pipeline.ga.fabrication import FabricationLimits
+
+    design = small_design()
+    x, y = np.linspace(0, W, N), np.linspace(0, D, N)
+    limits = FabricationLimits.from_design(design, x, y)
+    z = limits.project(np.full((1, N, N), 5.3))[0]          # the sensor's top edge is 5.5 mm
+    assert limits.violation(z[None])[0] == 0 and z.max() > 5.45
+    info = shape(design, Heightfield(x, y, z), tmp_path, source="plane")
+    assert info["smoothing"]["exact"]
+    assert abs(info["step"]["volume_vs_stl_rel"]) < 1e-3

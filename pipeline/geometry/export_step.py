@@ -22,6 +22,9 @@ from pipeline.geometry.features import Layout
 
 log = logging.getLogger(__name__)
 
+#: How far below the floor the STEP's clip plane sits (mm): far above OCC's 1e-7 mm
+#: tolerance, far below any printer's or mill's resolution.
+CLIP_GAP = 1e-3
 #: OCP booleans may use every core (they are the slow part of the STEP export).
 _PARALLEL = True
 
@@ -141,7 +144,11 @@ def build_step_solid(layout: Layout, face, back):
     column = _prism(s_face, 0.0, W, 0.0, D, depth)
     xs, ys = np.linspace(0, W, 257), np.linspace(0, D, 257)
     if face.spline(xs, ys).min() < face.z_lo:
-        column = _op("common", column, _box(-1, W + 1, -1, D + 1, face.z_lo, z_big + 2), "clip below")
+        # the clip plane sits CLIP_GAP below z_lo: where the fit lies *on* the floor plane
+        # (a plane result, its skirts raised) a box face coplanar with the spline made the
+        # boolean drop a third of the part (xarapuca-cell, plane at 6.97 mm: -32.8 %)
+        column = _op("common", column, _box(-1, W + 1, -1, D + 1, face.z_lo - CLIP_GAP, z_big + 2),
+                     "clip below")
     above = _op("fuse", column, _box(L.outline[0] - 1, L.outline[1] + 1, L.outline[2] - 1,
                                       L.outline[3] + 1, L.flange_bottom, z_big + 1), "above")
     if L.back == "flat":

@@ -368,6 +368,7 @@ def summarize(docs: list[dict]) -> str:
     ratios: dict[str, list[float]] = {}
     for d in docs:
         r = d["methods"]
+        r = {m: v for m, v in r.items() if "efficiency" in v}       # traced on the final photons
         row = [f"{r[m]['efficiency']:.4f}" if m in r else "-" for m in methods]
         base = [r[m]["efficiency"] for m in methods if m != "ours" and m in r]
         ratio = r["ours"]["efficiency"] / max(base) if base and "ours" in r and max(base) > 0 else float("nan")

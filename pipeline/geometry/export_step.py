@@ -212,6 +212,12 @@ def write_step(solid, path: Path) -> None:
     if writer.Transfer(solid, STEPControl_AsIs) != IFSelect_RetDone:
         raise CheckFailed("geometry: STEP: the solid could not be translated to STEP")
     if writer.Write(str(path)) != IFSelect_RetDone or Path(path).stat().st_size == 0:
+        from pipeline.atomic import target_of, why_write_failed
+        from pipeline.errors import MachineError, os_cause
+
+        refusal = why_write_failed(Path(path).parent)  # OCP says only that it failed
+        if refusal is not None:
+            raise MachineError(target_of(path), os_cause(refusal), errno_=refusal.errno)
         raise CheckFailed(f"geometry: STEP: writing {path} failed")
 
 

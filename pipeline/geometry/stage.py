@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-from pipeline.atomic import atomic_path
+from pipeline.atomic import atomic_path, writing
 from pipeline.errors import CheckFailed, InputError
 from pipeline.geometry.features import Layout, make_layout
 from pipeline.geometry.heightmesh import (adaptive_triangulation, cell_chord_errors, refine_axis,
@@ -328,7 +328,8 @@ def shape(design, hf: Heightfield, out_dir, source: str = "<surface>") -> dict:
         tmp = {k: stack.enter_context(atomic_path(out_dir / FILES[k])) for k in FILES
                if getattr(ex, k)}
         for k, data in blobs.items():
-            tmp[k].write_bytes(data)
+            with writing(out_dir / FILES[k]):
+                tmp[k].write_bytes(data)
         if ex.step:
             info["step"], timings["step_s"] = _export_step(part, tmp["step"], ex, info["volume_mm3"])
         t0 = time.perf_counter()
@@ -337,7 +338,8 @@ def shape(design, hf: Heightfield, out_dir, source: str = "<surface>") -> dict:
         info["files"] = {k: _file_entry(out_dir / FILES[k], tmp[k].read_bytes()) for k in tmp}
         info["timings_s"] = timings
         info["versions"] = _versions()
-        tmp_json.write_text(json.dumps(info, indent=2) + "\n", encoding="utf-8")
+        with writing(out_dir / "geometry.json"):
+            tmp_json.write_text(json.dumps(info, indent=2) + "\n", encoding="utf-8")
     return info
 
 

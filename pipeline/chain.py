@@ -4,8 +4,10 @@
 
 The same stages as the commands, called as plain functions.  Resumable: with
 ``resume=True`` the optimiser continues from its checkpoint (a finished run
-just reloads); shape and verify are re-done, since they take seconds and
-their inputs may have changed.
+just reloads; no checkpoint is an `InputError`, as for `pipeline optimize
+--resume`); shape and verify are re-done, since they take seconds and their
+inputs may have changed.  The run's verdict is verify's, by the one rule of
+`pipeline.verdict`.
 """
 
 from __future__ import annotations
@@ -28,13 +30,19 @@ class RunSummary:
     initial_best: float | None
     optimised: dict
     exported: dict
-    verify_pass: bool
-    failures: list[str]
+    verdict: str                  # "pass" | "fail" | "incomplete" (pipeline.verdict)
+    failures: list[str]           # checks that failed
+    not_run: list[str]            # checks that apply but could not run
+    skipped: list[str]            # checks left out on request (--skip)
     files: list[str]
     seconds: dict = field(default_factory=dict)
 
+    @property
+    def verify_pass(self) -> bool:
+        return self.verdict == "pass"
+
     def to_dict(self) -> dict:
-        return dict(self.__dict__)
+        return dict(self.__dict__) | {"verify_pass": self.verify_pass}
 
 
 def initial_best(run_dir: Path) -> float | None:
@@ -51,7 +59,7 @@ def initial_best(run_dir: Path) -> float | None:
 
 def run_design(design, out_dir, *, resume: bool = False, workers: int = 1,
                scheduler: str | None = None, verify_photons: int | None = None,
-               verify_seed: int | None = None, report: bool = True,
+               verify_seed: int | None = None, report: bool = True, skip=(),
                on_generation: Callable | None = None,
                on_stage: Callable[[str], None] | None = None) -> RunSummary:
     """Optimize, shape, verify (and report) `design` into `out_dir`.
@@ -61,7 +69,10 @@ def run_design(design, out_dir, *, resume: bool = False, workers: int = 1,
     design : Design
         Validated design, with any command-line overrides already applied.
     resume : bool
-        Continue the optimiser from `out_dir/checkpoint.npz` if it exists.
+        Continue the optimiser from `out_dir/checkpoint.npz` (`InputError`
+        before anything is written when there is none).
+    skip : iterable of str
+        Verify's checks to leave out on purpose (``--skip``).
     on_generation : callable(record, seconds), optional
         Progress callback of the optimiser.
     on_stage : callable(name), optional
@@ -77,8 +88,7 @@ def run_design(design, out_dir, *, resume: bool = False, workers: int = 1,
 
     stage("optimize")
     t0 = time.perf_counter()
-    resume_opt = resume and (out / "checkpoint.npz").is_file()
-    result = optimize(design, out, resume=resume_opt, workers=workers, scheduler=scheduler,
+    result = optimize(design, out, resume=resume, workers=workers, scheduler=scheduler,
                       on_generation=on_generation)
     seconds["optimize"] = time.perf_counter() - t0
     source = Path(design.path)
@@ -93,7 +103,7 @@ def run_design(design, out_dir, *, resume: bool = False, workers: int = 1,
 
     stage("verify")
     t0 = time.perf_counter()
-    checked = verify(design, out / "reflector.stl", verify_photons, verify_seed, out_dir=out)
+    checked = verify(design, out / "reflector.stl", verify_photons, verify_seed, out_dir=out, skip=skip)
     seconds["verify"] = time.perf_counter() - t0
 
     if report:
@@ -104,7 +114,6 @@ def run_design(design, out_dir, *, resume: bool = False, workers: int = 1,
         build_report(design, out)
         seconds["report"] = time.perf_counter() - t0
 
-    failures = [name for name, c in checked.get("checks", {}).items() if not c.get("pass")]
     files = sorted(p.name for p in out.iterdir() if p.is_file() and not p.name.startswith("."))
     summary = RunSummary(
         design=design.name, out_dir=str(out), initial_best=initial_best(out),
@@ -112,7 +121,8 @@ def run_design(design, out_dir, *, resume: bool = False, workers: int = 1,
                    "generation": result.generation, "evaluations": result.evaluations},
         exported={"efficiency": checked.get("efficiency"), "stderr": checked.get("stderr"),
                   "photons": checked.get("photons"), "z": checked.get("z")},
-        verify_pass=bool(checked.get("pass")), failures=failures, files=files, seconds=seconds,
+        verdict=checked["verdict"], failures=list(checked["failures"]), not_run=list(checked["not_run"]),
+        skipped=list(checked["skipped"]), files=files, seconds=seconds,
     )
     write_json(out / "run.json", summary.to_dict())
     return summary

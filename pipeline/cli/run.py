@@ -1,8 +1,14 @@
 """`pipeline run DESIGN --out DIR`: optimize, shape and verify end to end.
 
-Takes the optimize command's overrides (generations, population, photons,
-seed, optimizer, workers, scheduler, resume) and verify's photon count.
-Exit 0 when the exported part passes verification, 1 when a check fails.
+Writes into DIR: surface.npz, surface.json, history.csv, checkpoint.npz
+(optimize), reflector.stl/.3mf/.step, reflector-print.stl, geometry.json
+(shape), verify.json (verify), report.md and its PNGs (report), design.toml
+and run.json (the summary).  Takes the optimize command's overrides and
+verify's photon count and --skip.
+
+Exit 0 only when every verification check ran and passed; 1 when one failed
+or could not run (each named; --skip CHECK leaves one out on purpose); 2 on
+bad input, including --resume without a checkpoint in DIR (nothing written).
 """
 
 from __future__ import annotations
@@ -12,6 +18,7 @@ import sys
 
 from pipeline.cli import common
 from pipeline.cli import optimize as optimize_cli
+from pipeline.verify.report_json import CHECKS
 
 
 def add_args(p: argparse.ArgumentParser) -> None:
@@ -19,14 +26,24 @@ def add_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--verify-photons", type=int, metavar="N",
                    help="photons for the re-trace of the exported part (default: [verify] photons)")
     p.add_argument("--no-report", action="store_true", help="skip report.md and its figures")
+    p.add_argument("--skip", action="append", default=[], metavar="CHECK",
+                   help="leave this verification check out on purpose (repeatable): " + ", ".join(CHECKS))
 
 
 def run(args) -> int:
-    from pipeline.errors import CheckFailed, InputError
+    from pipeline.errors import InputError
+    from pipeline.verdict import check_skips, describe, exit_code
 
+    skip = check_skips(args.skip, CHECKS)
     design = common.load_with_overrides(args)
     if args.verify_photons is not None and args.verify_photons < 1:
         raise InputError("command line", "--verify-photons", f"must be >= 1, got {args.verify_photons}")
+    from pipeline.resources import check_trace
+
+    if args.verify_photons is None:
+        check_trace("mesh", design.verify.photons, source=args.design, key="verify.photons")
+    else:
+        check_trace("mesh", args.verify_photons, key="--verify-photons")
 
     from pipeline.chain import run_design
 
@@ -35,7 +52,7 @@ def run(args) -> int:
             print(text, file=sys.stderr)
 
     kwargs = dict(resume=args.resume, workers=args.workers, scheduler=args.scheduler,
-                  verify_photons=args.verify_photons, report=not args.no_report)
+                  verify_photons=args.verify_photons, report=not args.no_report, skip=skip)
     if args.quiet:
         summary = run_design(design, args.out, **kwargs)
     else:
@@ -43,10 +60,10 @@ def run(args) -> int:
             summary = run_design(design, args.out, on_generation=on_generation,
                                  on_stage=lambda name: say(f"-- {name}"), **kwargs)
     print(render(summary))
-    if not summary.verify_pass:
-        raise CheckFailed(f"{summary.out_dir}/verify.json: the exported part failed: "
-                          + ", ".join(summary.failures))
-    return 0
+    if summary.verdict != "pass":
+        print(f"pipeline run: {summary.out_dir}/verify.json: {describe(summary.to_dict())}",
+              file=sys.stderr)
+    return exit_code(summary.verdict)
 
 
 def _versus(part: dict, claim: dict) -> str:
@@ -59,6 +76,8 @@ def _versus(part: dict, claim: dict) -> str:
 
 def render(s) -> str:
     """The final summary of a run, for the terminal."""
+    from pipeline.verdict import describe
+
     def eff(d):
         if d.get("efficiency") is None:
             return "n/a"
@@ -71,7 +90,7 @@ def render(s) -> str:
         else "  initial best        n/a",
         f"  optimised surface   {eff(o)}, generation {o['generation']}, {o['evaluations']} evaluations",
         f"  exported part       {eff(s.exported)}" + _versus(s.exported, o),
-        f"  verification        {'PASS' if s.verify_pass else 'FAIL: ' + ', '.join(s.failures)}",
+        f"  verification        {describe(s.to_dict())}",
         f"  files               {', '.join(s.files)}",
         "  seconds             " + ", ".join(f"{k} {v:.1f}" for k, v in s.seconds.items()),
     ]

@@ -1,9 +1,13 @@
 """`pipeline verify DESIGN --mesh M [--photons N] [--seed S] [--out DIR] [--json]`.
 
 Re-traces the exported part (STL, 3MF, ... or STEP) with the mesh engine,
-compares it with the claim next to it, runs the printability checks and
-writes verify.json next to the mesh (or under --out).  Exit 0 when every
-check passes, 1 when one fails (each named on stderr), 2 on bad input.
+compares it with the optimiser's claim (surface.json / geometry.json next to
+the mesh, or --claim), runs the printability checks and writes verify.json
+next to the mesh (or under --out).
+
+Exit 0 only when every check ran and passed; 1 when one failed or could not
+run (verdict "incomplete": no claim, no print copy; each named on stderr;
+--skip CHECK leaves a check out on purpose); 2 on bad input (nothing written).
 """
 
 from __future__ import annotations
@@ -11,6 +15,8 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+
+from pipeline.verify.report_json import CHECKS
 
 
 def add_args(p: argparse.ArgumentParser) -> None:
@@ -22,20 +28,25 @@ def add_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--claim", metavar="JSON",
                    help="surface.json or geometry.json with the claim (default: the ones next to the mesh)")
     p.add_argument("--out", metavar="DIR", help="write verify.json here (default: next to the mesh)")
+    p.add_argument("--skip", action="append", default=[], metavar="CHECK",
+                   help="leave this check out on purpose (repeatable): " + ", ".join(CHECKS))
     p.add_argument("--json", action="store_true", help="print one JSON object instead of a summary")
 
 
 def run(args) -> int:
     from pipeline.design import load_design
+    from pipeline.verdict import check_skips, exit_code
     from pipeline.verify.report_json import failure_lines, summary
     from pipeline.verify.stage import verify
 
+    skip = check_skips(args.skip, CHECKS)
     design = load_design(args.design)
-    doc = verify(design, args.mesh, args.photons, args.seed, claim=args.claim, out_dir=args.out)
+    doc = verify(design, args.mesh, args.photons, args.seed, claim=args.claim, out_dir=args.out,
+                 skip=skip)
     if args.json:
         print(json.dumps(doc))
     else:
         print(summary(doc))
     for line in failure_lines(doc):
         print(f"pipeline verify: {line}", file=sys.stderr)
-    return 0 if doc["pass"] else 1
+    return exit_code(doc["verdict"])

@@ -5,7 +5,12 @@ from __future__ import annotations
 import dataclasses
 import math
 
+from pipeline import verdict as rule
 from pipeline.verify.claims import z_score
+
+#: Every check verify makes, in the order verify.json lists them (`--skip` takes these names).
+CHECKS = ("efficiency", "engines_agree", "watertight", "volume", "one_body", "genus", "min_wall",
+          "inside_box", "covers_window", "holes", "overhang", "printer_volume")
 
 
 def efficiency_checks(result, claims: dict, settings) -> dict:
@@ -50,11 +55,27 @@ def efficiency_checks(result, claims: dict, settings) -> dict:
     return out
 
 
+def with_states(checks: dict, skip=()) -> dict:
+    """Every check with its ``status`` (pass, fail, not run, skipped); the names in
+    `skip` marked as skipped on request (`pipeline.verdict`)."""
+    out = {}
+    for name, ch in checks.items():
+        ch = rule.skipped_record(ch) if name in skip else dict(ch)
+        ch["status"] = rule.state_of(ch)
+        out[name] = ch
+    return out
+
+
 def verify_document(design, path, fmt: str, mesh, result, claims: dict, checks: dict,
                     timings: dict) -> dict:
-    """The verify.json document (plain JSON types only)."""
+    """The verify.json document (plain JSON types only).
+
+    `checks` carry their ``status`` (`with_states`); the document's ``verdict``
+    follows the one rule of `pipeline.verdict`, and ``pass`` is true only for
+    the verdict "pass".
+    """
     c = claims.get("optimiser") or {}
-    failures = [name for name, ch in checks.items() if ch["pass"] is False]
+    states = rule.summarise(checks)
     z = checks["efficiency"].get("z")
     return {
         "design": design.name,
@@ -77,8 +98,11 @@ def verify_document(design, path, fmt: str, mesh, result, claims: dict, checks: 
         "claim_source": c.get("source"),
         "z": z,
         "checks": _plain(checks),
-        "failures": failures,
-        "pass": not failures,
+        "verdict": states["verdict"],
+        "failures": states["failures"],
+        "not_run": states["not_run"],
+        "skipped": states["skipped"],
+        "pass": states["verdict"] == rule.PASS,
         "part": {"triangles": int(len(mesh.faces)), "vertices": int(len(mesh.vertices)),
                  "bounds_mm": mesh.bounds.tolist()},
         "settings": dataclasses.asdict(design.verify),
@@ -117,14 +141,20 @@ def _fmt(v) -> str:
 
 
 def failure_lines(doc: dict) -> list[str]:
-    """One line per failed check: name, value, limit, rule."""
+    """One line per failed check (name, value, limit, rule) and per check that did not run (why)."""
     lines = []
     for name in doc["failures"]:
         ch = doc["checks"][name]
         extra = f" ({ch['note']})" if ch.get("note") else ""
         lines.append(f"FAILED {name}: {_fmt(ch['value'])} {ch['unit']}, limit {_fmt(ch['limit'])}"
                      f" -- {ch['rule']}{extra}")
+    for name in doc.get("not_run", []):
+        lines.append(f"NOT RUN {name}: {doc['checks'][name].get('skipped', '')} "
+                     f"(--skip {name} to leave it out on purpose)")
     return lines
+
+
+STATE_LABELS = {rule.PASS: "ok     ", rule.FAIL: "FAIL   ", rule.NOT_RUN: "NOT RUN", rule.SKIPPED: "skipped"}
 
 
 def summary(doc: dict) -> str:
@@ -138,8 +168,8 @@ def summary(doc: dict) -> str:
     else:
         lines.append("  claimed     - (no surface.json / geometry.json next to the mesh)")
     for name, ch in doc["checks"].items():
-        state = {True: "ok  ", False: "FAIL", None: "skip"}[ch["pass"]]
+        state = STATE_LABELS[rule.state_of(ch)]
         what = ch.get("skipped") or f"{_fmt(ch['value'])} {ch['unit']} (limit {_fmt(ch['limit'])})"
         lines.append(f"  {state} {name:15s} {what}")
-    lines.append("  PASS" if doc["pass"] else "  FAIL: " + ", ".join(doc["failures"]))
+    lines.append("  " + rule.describe(doc))
     return "\n".join(lines)

@@ -22,7 +22,7 @@ from pipeline.atomic import write_json
 from pipeline.errors import InputError
 from pipeline.verify import printability as pr
 from pipeline.verify.claims import find_claims
-from pipeline.verify.report_json import efficiency_checks, verify_document
+from pipeline.verify.report_json import CHECKS, efficiency_checks, verify_document, with_states
 
 log = logging.getLogger(__name__)
 
@@ -107,7 +107,7 @@ def printability_checks(design, mesh, folder: Path, geometry: dict | None) -> di
 
 def verify(design, mesh_path, photons: int | None = None, seed: int | None = None, *,
            claim: str | Path | None = None, out_dir: str | Path | None = None,
-           write: bool = True) -> dict:
+           write: bool = True, skip=()) -> dict:
     """Re-trace an exported part, check it is printable; return (and write) verify.json.
 
     Parameters
@@ -124,19 +124,27 @@ def verify(design, mesh_path, photons: int | None = None, seed: int | None = Non
         Where verify.json goes (default: next to the mesh).
     write : bool
         Write verify.json (atomically).
+    skip : iterable of str
+        Checks (names in `CHECKS`) to leave out on purpose: they do not make
+        the verdict incomplete (`pipeline.verdict`).
 
     Returns
     -------
     dict
         The verify.json document: ``efficiency``, ``stderr``, ``photons``,
         ``claimed_efficiency``, ``claimed_stderr``, ``z``, ``checks`` (each with
-        ``value``, ``limit``, ``pass``), ``failures`` and ``pass``.
+        ``value``, ``limit``, ``pass``, ``status``), ``verdict`` ("pass", "fail"
+        or "incomplete"), ``failures``, ``not_run``, ``skipped`` and ``pass``
+        (true only for the verdict "pass").
 
     Raises
     ------
     InputError
         Unreadable part or claim, bad photons/seed.
     """
+    from pipeline.verdict import check_skips
+
+    skip = check_skips(skip, CHECKS)
     v = design.verify
     photons = v.photons if photons is None else int(photons)
     seed = v.seed if seed is None else int(seed)
@@ -144,6 +152,9 @@ def verify(design, mesh_path, photons: int | None = None, seed: int | None = Non
         raise InputError("command line", "--photons", f"must be >= 1, got {photons}")
     if seed < 0:
         raise InputError("command line", "--seed", f"must be >= 0, got {seed}")
+    from pipeline.resources import check_trace
+
+    check_trace("mesh", photons)
     path = Path(mesh_path)
     folder = path.parent
     timings = {}
@@ -163,7 +174,7 @@ def verify(design, mesh_path, photons: int | None = None, seed: int | None = Non
 
     result = retrace(design, mesh, photons, seed)
     timings["retrace_s"] = time.perf_counter() - t0
-    checks = efficiency_checks(result, claims, v) | checks
+    checks = with_states(efficiency_checks(result, claims, v) | checks, skip)
 
     doc = verify_document(design, path, fmt, mesh, result, claims, checks, timings)
     if write:

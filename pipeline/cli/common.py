@@ -8,7 +8,12 @@ import re
 
 def load_with_overrides(args):
     """The design of `args.design` with the optimize options (`--set`, then the
-    named [ga] options) applied, validated."""
+    named [ga] options) applied, validated; and the command line's other options
+    checked the same way for `optimize` and `run`: `--workers`, `--scheduler`,
+    `--resume` (a checkpoint must be there), and a grid that fits in memory."""
+    from pathlib import Path
+
+    from pipeline import resources
     from pipeline.design import load_design
     from pipeline.errors import InputError
     from pipeline.ga.settings import override, override_sections
@@ -23,6 +28,12 @@ def load_with_overrides(args):
     if args.scheduler is not None and not re.fullmatch(r"(tcp|tls|inproc|ucx)://\S+", args.scheduler):
         raise InputError("command line", "--scheduler",
                          f"expected an address like tcp://HOST:PORT, got {args.scheduler!r}")
+    checkpoint = Path(args.out) / "checkpoint.npz"
+    if args.resume and not checkpoint.is_file():
+        # the same answer from `optimize --resume` and `run --resume`, before anything is written
+        raise InputError(str(checkpoint), None,
+                         "no checkpoint to resume from (run without --resume to start at generation 0)")
+    resources.check_optimizer(design, args.design)
     return design
 
 

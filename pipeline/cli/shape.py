@@ -27,6 +27,9 @@ def run(args) -> int:
     if Path(args.out).exists() and not Path(args.out).is_dir():
         raise InputError(args.out, None, "--out exists and is not a folder")
     design = load_design(args.design)
+    from pipeline import resources
+
+    resources.check_geometry(resources.surface_nodes(args.surface), args.surface)
     box = design.box
     hf = load_surface(args.surface, box.width, box.depth, box.height)
     info = shape(design, hf, args.out, source=args.surface)

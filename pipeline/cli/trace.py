@@ -43,6 +43,9 @@ def run(args) -> int:
     engine = args.engine or ("mesh" if args.mesh else "kernel")
     if args.mesh and engine == "kernel":
         raise InputError("command line", "--engine", "the kernel traces heightfields only; use --engine mesh with --mesh")
+    from pipeline import resources
+
+    resources.check_trace(engine, args.photons, resources.surface_nodes(args.surface) if args.surface else 0)
 
     from pipeline.trace.scene import Scene
 

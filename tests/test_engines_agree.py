@@ -1,8 +1,11 @@
-"""The kernel and the Embree mesh engine agree on the same surfaces.
+"""The kernel and the Embree mesh engine agree, photon for photon.
 
-They share the photon stream but no intersection code; agreement within
-3 combined standard errors is the contract, and since the photons are the
-same, the paired difference is in fact much smaller.
+They share the photon stream (same seed, same photons, same survival and
+sensor draws) but no intersection code, so they are compared as pairs: what
+may differ is only what rounding changes (`pipeline.tolerances.PAIRED`):
+detections after few reflections within 2 photons, everything else within
+4 standard deviations of the photons a rounding difference can flip (40 of
+20,000), not 3 binomial standard errors (about 180 of 20,000 here).
 """
 
 from __future__ import annotations
@@ -12,6 +15,7 @@ import pytest
 import trimesh
 
 from pipeline.surface_io import Heightfield
+from pipeline.tolerances import PAIRED
 from pipeline.trace.kernel import trace_heightfield
 from pipeline.trace.mesh import MeshScene, trace_mesh
 from pipeline.trace.surface_mesh import heightfield_mesh, heightfield_triangles
@@ -24,36 +28,74 @@ SURFACES = {
     "flat": lambda: Heightfield.flat(100.0, 80.0, 11.0, 16, 16),
     "random-smooth": lambda: random_smooth(3),
 }
+#: Lossy optics, every surface different, so that a parameter read from the
+#: wrong surface (or ignored) by one engine shows.
+LOSSY = dict(r_reflector=0.97, r_walls=0.9, r_window=0.8, sensor_efficiency=0.6)
 
 
-def _compare(scene, hf, n=N, seed=13):
+def _pair(scene, hf, n=N, seed=13):
     a = trace_heightfield(scene, hf, n, seed)
     mesh_scene = MeshScene(*heightfield_triangles(hf))
     try:
         b = trace_mesh(scene, mesh_scene, n, seed)
     finally:
         mesh_scene.close()
-    combined = np.hypot(a.stderr, b.stderr)
-    return a, b, combined
+    return a, b
+
+
+def assert_paired(a, b, scene):
+    """Kernel result `a` and mesh result `b` of the same photons agree as pairs."""
+    n = a.photons
+    assert b.photons == n
+    k = PAIRED.early_reflections
+    early_a, early_b = int(a.histogram[: k + 1].sum()), int(b.histogram[: k + 1].sum())
+    assert abs(early_a - early_b) <= PAIRED.early(n), ("detected within", k, "reflections", early_a, early_b)
+    for name in ("detected", "absorbed", "lost_limit"):
+        x, y = getattr(a, name), getattr(b, name)
+        assert abs(x - y) <= PAIRED.detected(n), (name, x, y, PAIRED.detected(n))
+    assert a.escaped == 0 and b.escaped <= 2  # closed trap; float32 may let a rare photon through an edge
+    # every segment is one straight piece; the photons that diverge change a few
+    allowed = (scene.max_reflections + 1) * PAIRED.detected(n)
+    assert abs(a.segments - b.segments) <= allowed, (a.segments, b.segments, allowed)
 
 
 @pytest.mark.parametrize("surface", sorted(SURFACES))
 @pytest.mark.parametrize("source", ["parallel", "isotropic"])
 @pytest.mark.parametrize("face", ["x0", "window"])
 def test_engines_agree_on_the_arapuca_cell(surface, source, face):
-    a, b, combined = _compare(arapuca_scene(source, face), SURFACES[surface]())
-    assert abs(a.efficiency - b.efficiency) <= 3 * combined + 1e-12
-    assert b.escaped <= 0.001 * b.photons
+    scene = arapuca_scene(source, face)
+    a, b = _pair(scene, SURFACES[surface]())
+    assert_paired(a, b, scene)
     if source == "parallel" and surface == "flat" and face == "x0":
         assert a.detected == b.detected == 0
+        assert a.lost_limit == b.lost_limit == N
 
 
 @pytest.mark.parametrize("source", ["parallel", "isotropic"])
 def test_engines_agree_on_the_paraboloid(source):
-    a, b, combined = _compare(antenna_scene(source), paraboloid(64))
-    assert abs(a.efficiency - b.efficiency) <= 3 * combined + 1e-12
+    scene = antenna_scene(source)
+    a, b = _pair(scene, paraboloid(64))
+    assert_paired(a, b, scene)
     if source == "parallel":
         assert a.efficiency > 0.98 and b.efficiency > 0.98
+        assert a.detected == b.detected  # one reflection each: nothing to diverge
+
+
+@pytest.mark.parametrize("source", ["parallel", "isotropic"])
+@pytest.mark.parametrize("face", ["x0", "window"])
+def test_engines_agree_with_lossy_optics(source, face):
+    """Reflectivity per surface and the sensor's efficiency, in both engines, on the same draws."""
+    scene = arapuca_scene(source, face).replace(**LOSSY)
+    a, b = _pair(scene, random_smooth(5))
+    assert a.absorbed > 0.3 * N  # the losses are doing something
+    assert_paired(a, b, scene)
+
+
+def test_engines_agree_on_the_paraboloid_with_a_lossy_sensor():
+    scene = antenna_scene("parallel").replace(sensor_efficiency=0.5, r_reflector=0.9)
+    a, b = _pair(scene, paraboloid(64))
+    assert (a.detected, a.absorbed) == (b.detected, b.absorbed)  # one reflection: every draw shared
+    assert a.detected == pytest.approx(0.45 * N, rel=0.03)
 
 
 def test_mesh_engine_closed_mirror_box_loses_nothing():
@@ -73,7 +115,7 @@ def test_mesh_engine_sees_a_hole_in_the_reflector():
     mesh.update_faces(~hole)
     ms = MeshScene.from_trimesh(mesh)
     r = trace_mesh(arapuca_scene("parallel"), ms, N, seed=2)
-    # the parallel beam under the hole leaves the box: about the hole's area share
+    # the parallel beam under the hole leaves the box: exactly the photons that start under it
     share = (30 * 30) / (100 * 80)
     assert r.escaped / r.photons == pytest.approx(share, rel=0.1)
 

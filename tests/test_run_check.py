@@ -1,18 +1,19 @@
-"""`pipeline run` end to end on a tiny design; `pipeline check` on references."""
+"""`pipeline run` end to end on a tiny design; `pipeline check` on references: two-sided, three checks."""
 
 from __future__ import annotations
 
 import json
+import os
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
 
 from pipeline.cli.main import main
-from pipeline.design import load_design
-from pipeline.regression import check_design
+from pipeline.regression import adopt_reference
+from pipeline.regression_optimizer import adopt_optimizer
 from pipeline.surface_io import Heightfield, save_surface
-from pipeline.trace.kernel import trace_heightfield
-from pipeline.trace.scene import Scene
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -52,13 +53,15 @@ efficiency_photons = 20000
 [verify]
 photons = 5000
 """
+#: The same design, exporting only what verify reads (faster checks).
+LEAN = TINY.replace("[verify]", "[export]\nstep = false\nthreemf = false\n\n[verify]")
 
 RUN_FILES = {"surface.npz", "surface.json", "history.csv", "reflector.stl", "reflector.3mf",
              "reflector.step", "reflector-print.stl", "geometry.json", "verify.json",
              "report.md", "run.json"}
 
 
-def test_run_produces_every_artifact_and_resumes(tmp_path, capsys):
+def test_run_produces_every_artifact(tmp_path, capsys):
     design = tmp_path / "tiny.toml"
     design.write_text(TINY)
     out = tmp_path / "run"
@@ -66,88 +69,59 @@ def test_run_produces_every_artifact_and_resumes(tmp_path, capsys):
     summary = capsys.readouterr().out
     names = {p.name for p in out.iterdir()}
     assert RUN_FILES <= names, RUN_FILES - names
-    assert any(n.endswith(".png") for n in names) or any(
-        p.suffix == ".png" for p in out.rglob("*.png"))
+    assert any(p.suffix == ".png" for p in out.rglob("*.png"))
     run = json.loads((out / "run.json").read_text())
-    assert run["verify_pass"] is True
+    assert run["verdict"] == "pass" and run["verify_pass"] is True
+    assert run["failures"] == run["not_run"] == run["skipped"] == []
     assert run["optimised"]["photons"] == 5000
     assert "exported part" in summary and "PASS" in summary
-    before = (out / "surface.json").read_text()
-    assert main(["run", str(design), "--out", str(out), "--quiet", "--resume"]) == 0
-    assert (out / "surface.json").read_text() == before
 
 
-def _tilted(z0=9.5, slope=0.2):
-    # a plane falling away from the x0 wall: it sends the parallel beam towards the sensor
-    return Heightfield.from_function(30.0, 24.0, 16, 16, lambda X, Y: z0 - slope * X + 0 * Y)
+def test_run_verdict_is_incomplete_when_a_check_cannot_run(tmp_path, capsys):
+    # no print copy: the overhang check cannot run, so the run may not say PASS
+    design = tmp_path / "tiny.toml"
+    design.write_text(LEAN.replace("threemf = false", "threemf = false\nprint_stl = false"))
+    out = tmp_path / "run"
+    assert main(["run", str(design), "--out", str(out), "--quiet", "--no-report"]) == 1
+    captured = capsys.readouterr()
+    run = json.loads((out / "run.json").read_text())
+    assert run["verdict"] == "incomplete" and run["not_run"] == ["overhang"] and run["failures"] == []
+    assert "INCOMPLETE" in captured.out and "overhang" in captured.err
+    # skipped by name: the same run passes, and says what it left out
+    assert main(["run", str(design), "--out", str(out), "--quiet", "--no-report", "--resume",
+                 "--skip", "overhang"]) == 0
+    run = json.loads((out / "run.json").read_text())
+    assert run["verdict"] == "pass" and run["skipped"] == ["overhang"] and run["not_run"] == []
+    assert "skipped on request: overhang" in capsys.readouterr().out
 
 
-def _reference(folder: Path, hf: Heightfield, design_text: str = TINY, photons: int = 20_000):
-    folder.mkdir()
-    path = folder / "tiny.toml"
-    path.write_text(design_text)
-    design = load_design(path)
-    ref = folder / "tiny"
-    ref.mkdir()
-    save_surface(ref / "surface.npz", hf)
-    r = trace_heightfield(Scene.from_design(design), hf, photons, 5)
-    (ref / "expected.json").write_text(json.dumps({
-        "efficiency": r.efficiency, "stderr": r.stderr, "photons": photons, "seed": 5,
-        "tolerance_sigma": 3.0, "verify_photons": 5000}))
-    return path, r
+def test_run_fails_by_name_when_a_check_fails(tmp_path, capsys):
+    design = tmp_path / "tiny.toml"
+    design.write_text(LEAN.replace("[verify]\n", "[verify]\nmin_wall = 5.0\n"))
+    assert main(["run", str(design), "--out", str(tmp_path / "run"), "--quiet", "--no-report"]) == 1
+    run = json.loads((tmp_path / "run" / "run.json").read_text())
+    assert run["verdict"] == "fail" and "min_wall" in run["failures"]
+    assert "min_wall" in capsys.readouterr().err
 
 
-def test_check_passes_on_a_reference_and_fails_when_it_regresses(tmp_path, capsys):
-    path, ref = _reference(tmp_path / "designs", _tilted())
-    assert ref.efficiency > 0.02  # the reference actually catches light
-    assert main(["check", str(tmp_path / "designs")]) == 0
-    assert "PASS" in capsys.readouterr().out
-    # perturb the committed reference surface: flatten it
-    save_surface(tmp_path / "designs" / "tiny" / "surface.npz",
-                 Heightfield.flat(30.0, 24.0, 8.0, 16, 16))
-    assert main(["check", str(tmp_path / "designs")]) == 1
-    err = capsys.readouterr().err
-    assert "tiny" in err and "below the expected" in err
-
-
-def test_check_fails_when_the_part_stops_being_valid(tmp_path, capsys):
-    # same surface, but the design now asks for a wall thicker than the part can be
-    text = TINY.replace("[verify]\n", "[verify]\nmin_wall = 5.0\n")
-    _reference(tmp_path / "designs", _tilted(), text)
-    assert main(["check", str(tmp_path / "designs")]) == 1
-    assert "part check" in capsys.readouterr().err
-
-
-def test_adopt_writes_a_reference_that_then_passes(tmp_path, capsys):
-    folder = tmp_path / "designs"
-    folder.mkdir()
-    design = folder / "tiny.toml"
+@pytest.mark.parametrize("command", ["run", "optimize"])
+def test_resume_without_a_checkpoint_is_refused_the_same_way(tmp_path, capsys, command):
+    design = tmp_path / "tiny.toml"
     design.write_text(TINY)
-    surface = tmp_path / "s.npz"
-    save_surface(surface, _tilted())
-    assert main(["check", "--adopt", str(design), str(surface)]) == 0
-    expected = json.loads((folder / "tiny" / "expected.json").read_text())
-    assert expected["photons"] == 200_000 and expected["efficiency"] > 0.02
-    assert (folder / "tiny" / "surface.npz").is_file()
-    assert main(["check", str(folder)]) == 0
+    out = tmp_path / "run"
+    assert main([command, str(design), "--out", str(out), "--quiet", "--resume"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err == (f"pipeline {command}: {out / 'checkpoint.npz'}: no checkpoint to resume from "
+                   "(run without --resume to start at generation 0)")
+    assert not out.exists()
 
 
-def test_check_bad_reference_is_exit_2(tmp_path, capsys):
-    path, _ = _reference(tmp_path / "designs", _tilted())
-    (tmp_path / "designs" / "tiny" / "expected.json").write_text('{"efficiency": "high"}')
-    assert main(["check", str(tmp_path / "designs")]) == 2
-    err = capsys.readouterr().err
-    assert "expected.json" in err and len(err.strip().splitlines()) == 1
-
-
-@pytest.mark.slow
-def test_committed_designs_pass_their_checks():
-    designs = sorted((ROOT / "designs").glob("*.toml"))
-    assert designs, "no committed designs"
-    with_reference = [p for p in designs if (p.with_suffix("") / "expected.json").is_file()]
-    for path in with_reference:
-        result = check_design(path)
-        assert result.passed, (path.name, result.failures)
+def test_run_refuses_an_unknown_skip(tmp_path, capsys):
+    design = tmp_path / "tiny.toml"
+    design.write_text(TINY)
+    assert main(["run", str(design), "--out", str(tmp_path / "o"), "--skip", "nope"]) == 2
+    assert "--skip: unknown check 'nope'" in capsys.readouterr().err
+    assert not (tmp_path / "o").exists()
 
 
 def test_run_takes_the_optimize_overrides_including_set(tmp_path):
@@ -163,3 +137,169 @@ def test_run_takes_the_optimize_overrides_including_set(tmp_path):
                               "--set", "ga.planes=0.5", "--set", "surface.modes=3"])
     d = common.load_with_overrides(args)
     assert (d.ga.population, d.ga.planes, d.surface.modes) == (6, 0.5, 3)
+
+
+# ---- pipeline check ------------------------------------------------------------------
+
+def _tilted(z0=9.5, slope=0.2):
+    # a plane falling away from the x0 wall: it sends the parallel beam towards the sensor
+    return Heightfield.from_function(30.0, 24.0, 16, 16, lambda X, Y: z0 - slope * X + 0 * Y)
+
+
+@pytest.fixture(scope="module")
+def committed(tmp_path_factory):
+    """A designs folder with one design and its three references, adopted as a user would."""
+    folder = tmp_path_factory.mktemp("designs")
+    design = folder / "tiny.toml"
+    design.write_text(LEAN)
+    surface = folder / "candidate.npz"
+    save_surface(surface, _tilted())
+    expected = adopt_reference(design, surface, photons=100_000, part_photons=5_000)
+    adopt_optimizer(design)
+    surface.unlink()
+    return folder, expected
+
+
+def _copy(committed, tmp_path) -> Path:
+    import shutil
+
+    folder = tmp_path / "designs"
+    shutil.copytree(committed[0], folder)
+    return folder
+
+
+def _check(capsys, folder, *args):
+    code = main(["check", str(folder), *args])
+    out, err = capsys.readouterr()
+    return code, out, err
+
+
+def _edit(path: Path, **changes):
+    doc = json.loads(path.read_text())
+    doc.update(changes)
+    path.write_text(json.dumps(doc))
+
+
+def test_check_passes_on_its_references(committed, capsys):
+    folder, expected = committed
+    assert expected["efficiency"] > 0.02  # the reference really catches light
+    assert expected["tolerance_photons"] == 90 and expected["part"]["tolerance_photons"] == 20
+    code, out, err = _check(capsys, folder)
+    assert code == 0, err
+    lines = [line for line in out.splitlines() if line.startswith("tiny")]
+    assert [line.split()[1:3] for line in lines] == [["trace", "PASS"], ["part", "PASS"], ["optimizer", "PASS"]]
+    assert "bit-identical" in lines[0]
+    assert "pipeline check: PASS" in out
+
+
+def test_check_is_two_sided_to_the_photon(committed, tmp_path, capsys):
+    folder = _copy(committed, tmp_path)
+    path = folder / "tiny" / "expected.json"
+    detected, allowed = committed[1]["detected"], committed[1]["tolerance_photons"]
+    for shift, code in ((allowed, 0), (-allowed, 0), (allowed + 1, 1), (-allowed - 1, 1)):
+        _edit(path, detected=detected - shift)   # the re-trace is then `shift` photons off
+        rc, out, err = _check(capsys, folder, "--skip", "part", "--skip", "optimizer")
+        assert rc == code, (shift, out, err)
+        if code:
+            assert ("gained" if shift > 0 else "lost") in out and "tiny/trace" in err
+
+
+def test_check_sees_a_silent_loss_and_a_leak(committed, tmp_path, capsys):
+    folder = _copy(committed, tmp_path)
+    design = folder / "tiny.toml"
+    # a 3 % loss per reflection on the reflector (every detected photon reflects at least
+    # once), and a sensor 5 % wider: both within 3 x sqrt(2) standard errors (5.6 % here),
+    # which was all the one-sided check before asked
+    for old, new, word in (("max_reflections = 20", "max_reflections = 20\nreflectivity = "
+                            "{ reflector = 0.97 }", "lost"),
+                           ("size = [3.0, 3.0]", "size = [3.15, 3.0]", "gained")):
+        design.write_text(LEAN.replace(old, new))
+        rc, out, err = _check(capsys, folder, "--skip", "part")
+        assert rc == 1
+        trace = next(line for line in out.splitlines() if line.split()[1:2] == ["trace"])
+        assert "FAIL" in trace and word in trace
+        # the tracer is not the reference's any more: the optimiser's history cannot be compared
+        assert "optimizer NOT RUN" in out
+
+
+def test_check_fails_when_the_part_stops_being_valid(committed, tmp_path, capsys):
+    folder = _copy(committed, tmp_path)
+    (folder / "tiny.toml").write_text(LEAN.replace("[verify]\n", "[verify]\nmin_wall = 5.0\n"))
+    rc, out, err = _check(capsys, folder, "--skip", "optimizer")
+    assert rc == 1
+    assert "verify check min_wall failed" in out and "tiny/part" in err
+
+
+def test_check_fails_when_the_optimizer_history_changes(committed, tmp_path, capsys):
+    folder = _copy(committed, tmp_path)
+    path = folder / "tiny" / "optimizer.json"
+    doc = json.loads(path.read_text())
+    doc["history"][2][1] = str(float(doc["history"][2][1]) + 0.001)
+    path.write_text(json.dumps(doc))
+    rc, out, err = _check(capsys, folder, "--skip", "part")
+    assert rc == 1
+    assert "column best" in out and "--adopt-optimizer" in out and "tiny/optimizer" in err
+
+
+def test_optimizer_check_is_not_run_when_the_tracer_is_not_bit_identical(committed, tmp_path, capsys):
+    folder = _copy(committed, tmp_path)
+    _edit(folder / "tiny" / "expected.json", detected=committed[1]["detected"] + 1)
+    rc, out, err = _check(capsys, folder, "--skip", "part")
+    assert rc == 1
+    assert "trace     PASS" in out and "-1 photons" in out
+    assert "optimizer NOT RUN" in out and "INCOMPLETE" in err
+
+
+def test_check_without_references_is_incomplete_unless_skipped(tmp_path, capsys):
+    folder = tmp_path / "designs"
+    folder.mkdir()
+    (folder / "tiny.toml").write_text(LEAN)
+    rc, out, err = _check(capsys, folder)
+    assert rc == 1
+    assert out.count("NOT RUN") == 3 and "--adopt" in out
+    assert "INCOMPLETE (not run: tiny/trace, tiny/part, tiny/optimizer)" in err
+    rc, out, _ = _check(capsys, folder, "--skip", "trace", "--skip", "part", "--skip", "optimizer")
+    assert rc == 0 and "skipped on request: optimizer, part, trace" in out
+
+
+def test_check_bad_reference_is_exit_2(committed, tmp_path, capsys):
+    folder = _copy(committed, tmp_path)
+    (folder / "tiny" / "expected.json").write_text('{"efficiency": "high"}')
+    rc, _, err = _check(capsys, folder)
+    assert rc == 2
+    assert "expected.json" in err and len(err.strip().splitlines()) == 1
+    _edit(folder / "tiny" / "expected.json", **committed[1], tolerance_sigma=3.0)
+    rc, _, err = _check(capsys, folder)
+    assert rc == 2 and "tolerance_sigma" in err and "re-adopt" in err
+
+
+def test_check_refuses_an_unknown_skip(committed, capsys):
+    rc, _, err = _check(capsys, committed[0], "--skip", "speed")
+    assert rc == 2 and "unknown check 'speed'" in err
+
+
+def test_check_runs_from_any_folder(tmp_path):
+    """No argument: the repository's designs, wherever the command is run from."""
+    env = dict(os.environ, PYTHONPATH=str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    p = subprocess.run([sys.executable, "-m", "pipeline", "check", "--skip", "part", "--skip", "optimizer"],
+                       cwd=tmp_path, env=env, capture_output=True, text=True, timeout=300)
+    assert p.returncode == 0, p.stderr
+    designs = sorted(path.stem for path in (ROOT / "designs").glob("*.toml"))
+    assert [line.split()[0] for line in p.stdout.splitlines() if "trace" in line.split()[1:2]] == designs
+    assert f"{len(designs)} designs" in p.stdout
+
+
+def test_adopt_writes_references_that_then_pass(tmp_path, capsys):
+    folder = tmp_path / "designs"
+    folder.mkdir()
+    design = folder / "tiny.toml"
+    design.write_text(LEAN)
+    surface = tmp_path / "s.npz"
+    save_surface(surface, _tilted())
+    assert main(["check", "--adopt", str(design), str(surface)]) == 0
+    expected = json.loads((folder / "tiny" / "expected.json").read_text())
+    assert expected["photons"] == 200_000 and expected["tolerance_photons"] == 127
+    assert expected["part"]["photons"] == 100_000 and expected["made_by"]["numpy"]
+    assert main(["check", "--adopt-optimizer", str(design)]) == 0
+    assert (folder / "tiny" / "optimizer.json").is_file()
+    assert main(["check", str(folder)]) == 0

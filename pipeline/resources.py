@@ -33,6 +33,10 @@ KERNEL_BYTES_PER_NODE = 120
 #: (`pipeline optimize --generations 0`, 64^2 and 256^2 grids, 50 individuals);
 #: the bound below counts only the heights plus one traced individual.
 HEIGHT_BYTES = 8
+#: A population is traced at once on common photons: each individual's photons
+#: hold an outcome code, a reflection count and a segment count (int8, int16,
+#: int32: 7 B per photon per individual, `pipeline.trace.kernel.trace_population`).
+POPULATION_BYTES_PER_PHOTON = 7
 #: The geometry stage (`pipeline shape`): 2.8 kB per node of the input grid
 #: measured (64^2 and 192^2 GA-like surfaces); the bound counts 2 kB.
 GEOMETRY_BYTES_PER_NODE = 2_000
@@ -100,13 +104,17 @@ def check_trace(engine: str, photons: int, nodes: int = 0, source: str = "comman
 
 
 def check_optimizer(design, source: str | None = None) -> None:
-    """The optimiser's grid and population fit (`[surface] nx, ny`, `[ga] population`)."""
+    """The optimiser's grid, population and photons fit (`[surface] nx, ny`, `[ga] population, photons`)."""
     s, ga = design.surface, design.ga
+    source = source or design.path
     nodes = float(s.nx) * float(s.ny)
     need = nodes * (HEIGHT_BYTES * ga.population + KERNEL_BYTES_PER_NODE)
-    require(need, f"a {s.nx} x {s.ny} grid for {ga.population} individuals",
-            f"{source or design.path}: surface.nx, surface.ny",
+    require(need, f"a {s.nx} x {s.ny} grid for {ga.population} individuals", f"{source}: surface.nx, surface.ny",
             "use a coarser [surface] grid (64 x 64 is 1.6 mm on a 100 mm window)")
+    check_trace("kernel", ga.retrace_photons, nodes, source, "ga.retrace_photons")
+    need = POPULATION_BYTES_PER_PHOTON * float(ga.photons) * ga.population
+    require(need, f"{ga.photons:,} photons for each of {ga.population} individuals", f"{source}: ga.photons",
+            "evaluate on fewer photons (ga.photons); the final re-trace (ga.retrace_photons) takes the many")
 
 
 def check_geometry(nodes: int, source: str) -> None:

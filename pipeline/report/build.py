@@ -198,7 +198,10 @@ def render(design, run: RunFiles, made: dict, stats: dict, notes: list) -> str:
                      f"rms {_fmt(sm.get('departure_rms_mm'), 3)} mm |")
     v = run.verify
     if v:
-        verdict = "PASS" if v.get("pass") else "FAIL: " + ", ".join(v.get("failures", []))
+        from pipeline.verdict import describe, summarise
+
+        # verify.json of before the one verdict rule has no "verdict": derive it from its checks
+        verdict = describe(v if "verdict" in v else summarise(v.get("checks", {})))
         L.append(f"| exported part, mesh engine (verify.json) | {_fmt(v.get('efficiency'))} +- "
                  f"{_fmt(v.get('stderr'), 2)} ({v.get('photons')} photons), z = {_fmt(v.get('z'), 3)} |")
         L.append(f"| verification | {verdict} |")
@@ -211,9 +214,12 @@ def render(design, run: RunFiles, made: dict, stats: dict, notes: list) -> str:
         L.append(f"| mean reflections before detection ({st['photons']} photons) | "
                  f"{st['mean_reflections']:.2f} |")
     if v and v.get("checks"):
+        from pipeline.verdict import state_of
+
         L += ["", "## Verification checks", "", "| check | value | limit | result |", "|---|---|---|---|"]
         for name, ch in v["checks"].items():
-            res = {True: "pass", False: "**FAIL**", None: "skipped"}[ch.get("pass")]
+            res = {"pass": "pass", "fail": "**FAIL**", "not run": "**not run**",
+                   "skipped": "skipped on request"}[state_of(ch)]
             L.append(f"| {name} | {_fmt(ch.get('value'))} {ch.get('unit', '')} | {_fmt(ch.get('limit'))} | {res} |")
     captions = {
         "convergence": "Convergence: best and mean (+- std) selection fitness per generation.",

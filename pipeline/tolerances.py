@@ -6,13 +6,15 @@ trap are compared as pairs: what may differ is not binomial noise but the
 few photons whose path a rounding difference changes.  Measured
 (`benchmarks/paired_engines.py`, recorded in docs/testing.md): between the
 kernel (float64) and the mesh engine (float32 Embree, each relaunch 1e-4 mm
-off the surface), on flat, random-smooth and paraboloid surfaces with
-parallel and isotropic sources, 20,000 photons x 8 seeds each:
+off the surface), on flat, random-smooth and paraboloid surfaces, parallel
+and isotropic sources, perfect and lossy optics, 20,000 photons x 8 seeds:
 
-- photons detected after at most 10 reflections: at most 1 differs;
+- photons detected within 10 reflections by either engine that end
+  differently: at most 2;
 - photons on long paths (tens of reflections, where a rounding difference
   grows until the path diverges): at most 82 of 20,000 (0.41 %) end
-  differently; the net difference in detections was at most 16.
+  differently; the net difference in detections was at most 11 (16 with
+  seed 13, the tests' seed).
 
 The kernel itself gave bit-identical outcomes for every photon compiled for
 this CPU (AVX-512, fused multiply-add) and for generic x86-64 (no FMA), so a
@@ -42,13 +44,13 @@ class PairedTolerance:
         Paths this short do not diverge: detections after at most this many
         reflections must agree within `early_photons`.
     early_photons : int
-        Measured at most 1 in 20,000; 2 allowed (+ 1 per 10^5 photons).
+        Measured at most 2 in 20,000; 4 allowed (+ 1 per 10^5 photons).
     """
 
     flip_fraction: float = 0.005
     sigmas: float = 4.0
     early_reflections: int = 10
-    early_photons: int = 2
+    early_photons: int = 4
 
     def detected(self, photons: int) -> int:
         """Largest allowed |difference| of two detected counts of the same `photons` photons."""

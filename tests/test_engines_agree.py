@@ -3,7 +3,7 @@
 They share the photon stream (same seed, same photons, same survival and
 sensor draws) but no intersection code, so they are compared as pairs: what
 may differ is only what rounding changes (`pipeline.tolerances.PAIRED`):
-detections after few reflections within 2 photons, everything else within
+detections after few reflections within 4 photons, everything else within
 4 standard deviations of the photons a rounding difference can flip (40 of
 20,000), not 3 binomial standard errors (about 180 of 20,000 here).
 """

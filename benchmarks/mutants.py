@@ -1,0 +1,316 @@
+"""Mutation testing: break the code on purpose, one plausible bug at a time, and run the tests.
+
+    python benchmarks/mutants.py                 # the quick set: issue 11's mutants, one per area (~4 min)
+    python benchmarks/mutants.py --all           # every mutant below (~10 min on 2 cores)
+    python benchmarks/mutants.py --only kernel-  # the mutants whose name starts so
+    python benchmarks/mutants.py --list          # what each mutant does
+    python benchmarks/mutants.py --markdown      # the results as the table of docs/testing.md
+
+The repository is copied once into a temporary folder (with the numba caches,
+so unchanged kernels need not compile again); each mutant replaces one
+snippet of one file in the copy, runs the tests that guard that code (pytest
+``-x``: the first failure kills it) and, where CI's `pipeline check` is what
+guards it, that too; then the file and its caches are put back.  A mutant is
+killed when a test fails (or the code no longer imports); it survives when
+everything passes.  A snippet that is no longer in its file is reported as
+"stale" (the code changed: update the mutant), never silently dropped.
+
+The kill rate and the survivors left on purpose are recorded in docs/testing.md.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import re
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+
+PHYSICS = ["tests/test_optics_per_surface.py", "tests/test_engines_agree.py", "tests/test_kernel_physics.py"]
+#: The same, the paired engine comparison first (the mutants issue 11 names for it).
+PAIRED_FIRST = ["tests/test_engines_agree.py", "tests/test_optics_per_surface.py", "tests/test_kernel_physics.py"]
+GA = ["tests/test_ga_operators.py", "tests/test_ga_noise.py", "tests/test_resume_everything.py",
+      "tests/test_ga_run.py", "tests/test_ga_chromosome.py"]
+GEOMETRY = ["tests/test_geometry.py", "tests/test_verify.py"]
+VERIFY = ["tests/test_verify.py", "tests/test_verdict.py"]
+CHECK = ["tests/test_run_check.py"]
+MACHINE = ["tests/test_atomic.py", "tests/test_machine_errors.py", "tests/test_cli_main.py"]
+#: CI's regression check of the optimiser alone (the short run against designs/NAME/optimizer.json).
+CHECK_OPTIMIZER = ["check", "designs", "--skip", "trace", "--skip", "part"]
+
+
+@dataclass(frozen=True)
+class Mutant:
+    name: str
+    file: str
+    old: str            # must occur exactly once in `file`
+    new: str
+    tests: tuple
+    why: str
+    check: tuple = ()   # `pipeline ...` arguments run after the tests (what CI runs)
+
+
+M = Mutant
+MUTANTS = [
+    # ---- physics: the heightfield kernel ------------------------------------------
+    M("kernel-swap-reflector-walls-R", "pipeline/trace/kernel.py",
+      "            if s == REFLECTOR:\n                r = r_reflector\n            elif s == WINDOW:\n"
+      "                r = r_window\n            else:\n                r = r_walls",
+      "            if s == REFLECTOR:\n                r = r_walls\n            elif s == WINDOW:\n"
+      "                r = r_window\n            else:\n                r = r_reflector",
+      tuple(PHYSICS), "the reflector's and the walls' reflectivity swapped (issue 11)"),
+    M("kernel-max-reflections-minus-5", "pipeline/trace/kernel.py",
+      "    max_ref = int(params[P_MAXREF])\n    r_reflector",
+      "    max_ref = int(params[P_MAXREF]) - 5\n    r_reflector", tuple(PHYSICS),
+      "five reflections fewer than max_reflections"),
+    M("kernel-limit-off-by-one", "pipeline/trace/kernel.py",
+      "            nref += 1\n            if nref > max_ref:", "            nref += 1\n            if nref >= max_ref:",
+      tuple(PHYSICS), "the reflection limit one too early"),
+    M("kernel-sensor-10pc-smaller", "pipeline/trace/kernel.py",
+      "                if u0 <= fu <= u1 and v0 <= fv <= v1:",
+      "                if u0 + 0.025 * (u1 - u0) <= fu <= u1 - 0.025 * (u1 - u0) and "
+      "v0 + 0.025 * (v1 - v0) <= fv <= v1 - 0.025 * (v1 - v0):",
+      tuple(PHYSICS), "the kernel's sensor 5 % narrower on each axis (about 10 % of its area)"),
+    M("kernel-sensor-efficiency-ignored", "pipeline/trace/kernel.py",
+      "                    if sensor_eff < 1.0 and uniform(key, photon, DRAW_SENSOR) >= sensor_eff:",
+      "                    if False:", tuple(PHYSICS), "every photon on the sensor detected"),
+    M("kernel-one-survival-draw", "pipeline/trace/kernel.py",
+      "uniform(key, photon, DRAW_SURVIVAL + nref) >= r", "uniform(key, photon, DRAW_SURVIVAL) >= r",
+      tuple(PHYSICS), "the same survival draw for every reflection of a photon"),
+    M("kernel-half-reflection", "pipeline/trace/kernel.py",
+      "                dn = 2.0 * (dx * nx_ + dy * ny_ + dz * nz_)",
+      "                dn = 1.9 * (dx * nx_ + dy * ny_ + dz * nz_)", tuple(PHYSICS),
+      "the reflector's reflection not specular (normal component 0.9 instead of -1)"),
+    M("kernel-wall-flips-y", "pipeline/trace/kernel.py",
+      "                elif s == X0 or s == X1:\n                    dx = -dx",
+      "                elif s == X0 or s == X1:\n                    dy = -dy", tuple(PHYSICS),
+      "a wall at x = 0 or W reflects the wrong component"),
+    M("kernel-skip-block-search", "pipeline/trace/kernel.py",
+      "                    if (max(za, zb) + T_SLACK >= bmin[bj, bi]",
+      "                    if (max(za, zb) - 0.5 >= bmin[bj, bi]", tuple(PHYSICS),
+      "the block search misses blocks the ray grazes by less than 0.5 mm"),
+    # ---- physics: sources -----------------------------------------------------------
+    M("source-isotropic-is-lambertian", "pipeline/trace/sources.py",
+      "        cos_t = 1.0 - u\n", "        cos_t = np.sqrt(1.0 - u)\n", tuple(PHYSICS),
+      "the isotropic source samples cos^2 uniformly (Lambertian)"),
+    M("source-starts-on-the-window-sensor", "pipeline/trace/sources.py",
+      "        if not (window_sensor and u0 <= x <= u1 and v0 <= y <= v1):",
+      "        if True:", tuple(PHYSICS), "photons may start on a window sensor"),
+    # ---- physics: the mesh engine -----------------------------------------------------
+    M("mesh-sensor-10pc-smaller", "pipeline/trace/mesh.py",
+      "            if u0 <= fu <= u1 and v0 <= fv <= v1:",
+      "            if u0 + 0.025 * (u1 - u0) <= fu <= u1 - 0.025 * (u1 - u0) and "
+      "v0 + 0.025 * (v1 - v0) <= fv <= v1 - 0.025 * (v1 - v0):",
+      tuple(PAIRED_FIRST), "the mesh engine's sensor about 10 % smaller (issue 11)"),
+    M("mesh-max-reflections-45", "pipeline/trace/mesh.py",
+      "    max_ref = int(params[P_MAXREF])\n", "    max_ref = int(params[P_MAXREF]) - 5\n",
+      tuple(PAIRED_FIRST), "max_reflections 45 instead of 50 in the mesh engine (issue 11)"),
+    M("mesh-swap-reflector-walls-R", "pipeline/trace/mesh.py",
+      "        if s == REFLECTOR:\n            r = params[P_R_REFLECTOR]",
+      "        if s == REFLECTOR:\n            r = params[P_R_WALLS]", tuple(PHYSICS),
+      "the mesh engine reads the walls' reflectivity for the reflector"),
+    M("mesh-window-R-ignored", "pipeline/trace/mesh.py",
+      "            r = params[P_R_WINDOW]", "            r = 1.0", tuple(PHYSICS),
+      "the mesh engine's window never absorbs"),
+    M("mesh-sensor-efficiency-ignored", "pipeline/trace/mesh.py",
+      "                if sensor_eff < 1.0 and uniform(key, photon, DRAW_SENSOR) >= sensor_eff:",
+      "                if False:", tuple(PHYSICS), "the mesh engine detects every photon on the sensor"),
+    M("mesh-relaunch-off-by-ten", "pipeline/trace/mesh.py",
+      "RELAUNCH_MM = 1e-4", "RELAUNCH_MM = 1e-3", tuple(PHYSICS),
+      "relaunch 1 um off the surface instead of 0.1 um (left on purpose if it survives: "
+      "a 1 um shift is below what the tests can see)"),
+    M("scene-walls-window-swapped", "pipeline/trace/scene.py",
+      "r_reflector=refl.reflector, r_walls=refl.walls, r_window=refl.window,",
+      "r_reflector=refl.reflector, r_walls=refl.window, r_window=refl.walls,",
+      tuple(PHYSICS), "the design's walls and window reflectivity swapped on the way to the tracers"),
+    M("scene-sensor-twice-as-large", "pipeline/trace/scene.py",
+      "rect=(cu - su / 2, cu + su / 2, cv - sv / 2, cv + sv / 2),",
+      "rect=(cu - su, cu + su, cv - sv, cv + sv),", tuple(PHYSICS),
+      "the sensor's size read as a half-width"),
+    # ---- the optimiser ----------------------------------------------------------------
+    M("ga-restore-fresh-rng", "pipeline/ga/algorithm.py",
+      "        bitgen.state = meta[\"rng\"]\n", "        pass\n", ("tests/test_resume_everything.py", *GA),
+      "resume restores a fresh operator RNG instead of the saved one (issue 11)", tuple(CHECK_OPTIMIZER)),
+    M("ga-crossover-extrapolates", "pipeline/ga/crossover.py",
+      "[m[alpha] - beta * (m[alpha] - d[alpha])]", "[m[alpha] + beta * (m[alpha] - d[alpha])]",
+      tuple(GA), "the blend gene falls outside the parents", tuple(CHECK_OPTIMIZER)),
+    M("ga-mutation-rate-inverted", "pipeline/ga/mutation.py",
+      "    hit = rng.random(genes.shape) < rate", "    hit = rng.random(genes.shape) > rate",
+      tuple(GA), "genes mutate with probability 1 - rate", tuple(CHECK_OPTIMIZER)),
+    M("ga-truncation-keeps-the-worst", "pipeline/ga/selection.py",
+      "    return order[:survivors_count(order.size, fraction)].copy()",
+      "    return order[::-1][:survivors_count(order.size, fraction)].copy()",
+      tuple(GA), "the worst survive", tuple(CHECK_OPTIMIZER)),
+    M("ga-sign-test-reversed", "pipeline/ga/sign_test.py",
+      "            return -1 if t > 0 else 1", "            return 1 if t > 0 else -1",
+      tuple(GA), "the sign test ranks the loser first", tuple(CHECK_OPTIMIZER)),
+    M("ga-same-photons-every-generation", "pipeline/ga/run.py",
+      "    return _seed(seed, 1, generation)", "    return _seed(seed, 1, 1)",
+      tuple(GA), "every generation evaluated on the same photons", tuple(CHECK_OPTIMIZER)),
+    # ---- geometry ------------------------------------------------------------------------
+    M("geometry-thin-shell", "pipeline/geometry/shell.py",
+      "    r2 = thickness**2 - dx**2 - dy**2", "    r2 = (0.5 * thickness)**2 - dx**2 - dy**2",
+      tuple(GEOMETRY), "the back offset by half the thickness"),
+    M("geometry-holes-too-small", "pipeline/geometry/features.py",
+      "    return 0.5 * diameter / np.cos(np.pi / segments)", "    return 0.45 * diameter / np.cos(np.pi / segments)",
+      tuple(GEOMETRY), "mounting holes 10 % too narrow"),
+    # ---- verification -------------------------------------------------------------------
+    M("verify-min-wall-halved", "pipeline/verify/printability.py",
+      "    return _check(thinnest, min_wall, thinnest >= min_wall,",
+      "    return _check(thinnest, min_wall, thinnest >= 0.5 * min_wall,", tuple(VERIFY),
+      "a wall half as thick as required passes"),
+    M("verify-inside-box-loose", "pipeline/verify/printability.py",
+      "    return _check(worst, tol, worst <= tol, \"mm\",", "    return _check(worst, tol, worst <= 100 * tol, \"mm\",",
+      tuple(VERIFY), "a part 5 mm out of the box frame passes"),
+    M("verify-window-coverage-ignored", "pipeline/verify/printability.py",
+      "    good = ok & facing_down & (z > -tol) & (z <= height + tol)", "    good = ok | True",
+      tuple(VERIFY), "a part with a hole through it covers the window"),
+    M("verify-efficiency-check-backwards", "pipeline/verify/report_json.py",
+      "\"pass\": bool(claimed - eff <= allowed),", "\"pass\": bool(eff - claimed <= allowed),",
+      tuple(VERIFY), "a part short of its claim passes, one better than claimed fails"),
+    M("verdict-not-run-counts-as-pass", "pipeline/verdict.py",
+      "    if NOT_RUN in states:\n        return INCOMPLETE", "    if False:\n        return INCOMPLETE",
+      tuple(VERIFY) + tuple(CHECK), "a check that could not run counts as passed (issue 11)"),
+    # ---- pipeline check -------------------------------------------------------------------
+    M("check-one-sided", "pipeline/regression.py",
+      "    if abs(diff) > allowed:\n        way", "    if -diff > allowed:\n        way", tuple(CHECK),
+      "the reference re-trace only fails on a loss, never on a rise (issue 11)"),
+    M("check-tolerance-tripled", "pipeline/tolerances.py",
+      "    sigmas: float = 4.0", "    sigmas: float = 12.0", tuple(CHECK) + tuple(PHYSICS),
+      "three times the paired tolerance"),
+    M("check-optimizer-history-ignored", "pipeline/regression_optimizer.py",
+      "    for a, b in zip(ref[\"history\"], now[\"history\"]):", "    for a, b in []:", tuple(CHECK),
+      "the optimiser regression compares only the final result"),
+    # ---- machine errors and the CLI -----------------------------------------------------------
+    M("atomic-leaves-temporaries", "pipeline/atomic.py",
+      "        with contextlib.suppress(OSError):\n            tmp_path.unlink()\n        raise",
+      "        raise", tuple(MACHINE), "a failed write leaves its temporary behind"),
+    M("cli-drops-broken-commands", "pipeline/cli/main.py",
+      "    if broken:\n        raise CommandLoadError(", "    if False:\n        raise CommandLoadError(",
+      tuple(MACHINE), "a command whose module does not import is silently dropped (issue 11)"),
+    M("cli-memory-error-traceback", "pipeline/cli/main.py",
+      "    except MemoryError:\n", "    except ZeroDivisionError:\n", tuple(MACHINE),
+      "out of memory ends in a traceback"),
+    # ---- expected to survive: what no test here can see, left on purpose (docs/testing.md) ----
+    M("kernel-slack-1e-6", "pipeline/trace/kernel.py", "T_SLACK = 1e-9", "T_SLACK = 1e-6", tuple(PHYSICS),
+      "the kernel's grazing slack 1 nm instead of 1 pm"),
+    M("mesh-wall-top-slack-1mm", "pipeline/trace/mesh.py", "WALL_TOP_SLACK = 1e-6", "WALL_TOP_SLACK = 1.0",
+      tuple(PHYSICS), "the mesh engine counts a wall hit up to 1 mm above the wall top as inside the box"),
+    M("geometry-chord-margin", "pipeline/geometry/stage.py", "CHORD_MARGIN = 0.8", "CHORD_MARGIN = 0.95",
+      tuple(GEOMETRY), "the face mesh refined to 95 % of its chord tolerance instead of 80 %"),
+    M("resources-node-estimate-tenfold-low", "pipeline/resources.py", "KERNEL_BYTES_PER_NODE = 120",
+      "KERNEL_BYTES_PER_NODE = 12", tuple(MACHINE), "the up-front memory estimate per grid node 10x too low"),
+]
+
+
+#: The default run: the mutants issue 11 names, and one or two of every other area.
+QUICK = {"kernel-swap-reflector-walls-R", "source-isotropic-is-lambertian", "mesh-sensor-10pc-smaller",
+         "mesh-max-reflections-45", "mesh-swap-reflector-walls-R", "mesh-sensor-efficiency-ignored",
+         "scene-walls-window-swapped", "ga-restore-fresh-rng", "ga-sign-test-reversed", "geometry-thin-shell",
+         "verify-min-wall-halved", "verdict-not-run-counts-as-pass", "check-one-sided",
+         "check-tolerance-tripled", "check-optimizer-history-ignored", "cli-drops-broken-commands",
+         "cli-memory-error-traceback"}
+
+
+def copy_tree(dest: Path) -> None:
+    """The repository's files (and pipeline's numba caches) into `dest`, modification times kept."""
+    files = subprocess.run(["git", "ls-files", "--cached", "--others", "--exclude-standard"], cwd=ROOT,
+                           capture_output=True, text=True, check=True).stdout.split()
+    for rel in files:
+        src = ROOT / rel
+        if src.is_file():
+            (dest / rel).parent.mkdir(parents=True, exist_ok=True)
+            shutil.copy2(src, dest / rel)
+    for cache in (ROOT / "pipeline").rglob("__pycache__"):
+        shutil.copytree(cache, dest / cache.relative_to(ROOT), dirs_exist_ok=True, copy_function=shutil.copy2)
+
+
+def run_mutant(m: Mutant, tree: Path, timeout: float, every_test: bool = False) -> dict:
+    path = tree / m.file
+    original = path.read_text(encoding="utf-8")
+    stat = path.stat()
+    if original.count(m.old) != 1:
+        return {"result": "stale", "detail": f"snippet found {original.count(m.old)} times in {m.file}",
+                "seconds": 0.0}
+    cache = path.parent / "__pycache__"
+    saved = Path(tempfile.mkdtemp(prefix="mutant-cache-"))
+    if cache.is_dir():
+        shutil.copytree(cache, saved / "c", copy_function=shutil.copy2)
+    env = dict(os.environ, PYTHONPATH=str(tree), PYTHONDONTWRITEBYTECODE="1")
+    t0 = time.perf_counter()
+    try:
+        path.write_text(original.replace(m.old, m.new), encoding="utf-8")
+        try:
+            first = [] if every_test else ["-x"]
+            p = subprocess.run([sys.executable, "-m", "pytest", *first, "-q", "-p", "no:cacheprovider",
+                                *m.tests], cwd=tree, env=env, capture_output=True, text=True, timeout=timeout)
+        except subprocess.TimeoutExpired:
+            return {"result": "killed", "detail": f"timeout after {timeout:.0f} s",
+                    "seconds": time.perf_counter() - t0}
+        if p.returncode != 0:
+            failed = [f[1] for f in re.finditer(r"^(?:FAILED|ERROR) (\S+)", p.stdout, re.M)]
+            detail = ", ".join(failed) if failed else (p.stdout + p.stderr).strip().splitlines()[-1][:120]
+            return {"result": "killed", "detail": detail, "seconds": time.perf_counter() - t0}
+        if m.check:
+            c = subprocess.run([sys.executable, "-m", "pipeline", *m.check], cwd=tree, env=env,
+                               capture_output=True, text=True, timeout=timeout)
+            if c.returncode != 0:
+                last = [line for line in (c.stdout + c.stderr).splitlines() if " FAIL " in line]
+                return {"result": "killed", "detail": "pipeline check: " + (
+                    last[0].split()[0] + " " + last[0].split()[1] if last else f"exit {c.returncode}"),
+                    "seconds": time.perf_counter() - t0}
+        return {"result": "SURVIVED", "detail": "every test passed", "seconds": time.perf_counter() - t0}
+    finally:
+        path.write_text(original, encoding="utf-8")
+        os.utime(path, ns=(stat.st_atime_ns, stat.st_mtime_ns))   # the numba caches stay valid
+        if (saved / "c").is_dir():
+            shutil.rmtree(cache, ignore_errors=True)
+            shutil.copytree(saved / "c", cache, copy_function=shutil.copy2)
+        shutil.rmtree(saved, ignore_errors=True)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--all", action="store_true", help="every mutant (about 10 minutes), not only the quick set")
+    ap.add_argument("--only", default="", help="run the mutants whose name starts with this (any set)")
+    ap.add_argument("--list", action="store_true", help="list the mutants and stop")
+    ap.add_argument("--markdown", action="store_true", help="print the results as a markdown table")
+    ap.add_argument("--timeout", type=float, default=300.0, help="seconds per mutant before it counts as killed")
+    ap.add_argument("--every-test", action="store_true",
+                    help="run all of a mutant's tests (not stopping at the first failure) and name every one that fails")
+    args = ap.parse_args(argv)
+    chosen = [m for m in MUTANTS if m.name.startswith(args.only) and (args.all or args.only or m.name in QUICK)]
+    if args.list:
+        for m in chosen:
+            print(f"{m.name:36s} {m.file:36s} {m.why}")
+        return 0
+    results = []
+    with tempfile.TemporaryDirectory(prefix="mutants-") as tmp:
+        tree = Path(tmp)
+        copy_tree(tree)
+        for m in chosen:
+            r = run_mutant(m, tree, args.timeout, args.every_test)
+            results.append((m, r))
+            print(f"{m.name:36s} {r['result']:8s} {r['seconds']:6.1f} s  {r['detail']}", flush=True)
+    killed = sum(r["result"] == "killed" for _, r in results)
+    counted = sum(r["result"] in ("killed", "SURVIVED") for _, r in results)
+    stale = [m.name for m, r in results if r["result"] == "stale"]
+    print(f"kill rate: {killed} of {counted} mutants ({100 * killed / max(counted, 1):.0f} %)"
+          + (f"; stale (update them): {', '.join(stale)}" if stale else "")
+          + f"; {sum(r['seconds'] for _, r in results):.0f} s")
+    if args.markdown:
+        print("\n| mutant | what it breaks | result | killed by |\n|---|---|---|---|")
+        for m, r in results:
+            print(f"| `{m.name}` | {m.why} | {r['result']} | {r['detail'] if r['result'] == 'killed' else '-'} |")
+    return 0 if not stale else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())

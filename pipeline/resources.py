@@ -93,13 +93,31 @@ def require(nbytes: float, what: str, source: str, hint: str) -> None:
                             f"this machine has {_gb(have)} available", hint)
 
 
+def photons_held(engine: str, photons: int) -> int:
+    """How many photons an engine holds in memory at once: all of them, or one batch
+    when the engine traces long runs in batches (a module-level ``BATCH``)."""
+    import importlib
+
+    try:
+        module = importlib.import_module(f"pipeline.trace.{'kernel' if engine == 'kernel' else 'mesh'}")
+    except ImportError:
+        return int(photons)
+    batch = getattr(module, "BATCH", None)
+    return int(min(photons, batch)) if isinstance(batch, int) and batch > 0 else int(photons)
+
+
+def trace_bytes(engine: str, photons: int, nodes: int = 0) -> float:
+    """Memory a trace needs at least: its photons held at once, and (kernel) the heightfield's nodes."""
+    need = BYTES_PER_PHOTON.get(engine, BYTES_PER_PHOTON["mesh"]) * float(photons_held(engine, photons))
+    if engine == "kernel":
+        need += KERNEL_BYTES_PER_NODE * float(nodes)
+    return need
+
+
 def check_trace(engine: str, photons: int, nodes: int = 0, source: str = "command line",
                 key: str = "--photons") -> None:
     """A trace of `photons` photons (and a heightfield of `nodes` grid nodes, kernel) fits."""
-    need = BYTES_PER_PHOTON.get(engine, BYTES_PER_PHOTON["mesh"]) * float(photons)
-    if engine == "kernel":
-        need += KERNEL_BYTES_PER_NODE * float(nodes)
-    require(need, f"tracing {photons:,} photons at once ({engine} engine)",
+    require(trace_bytes(engine, photons, nodes), f"tracing {photons:,} photons at once ({engine} engine)",
             f"{source}: {key}" if key else source, f"use fewer photons ({key})")
 
 

@@ -141,7 +141,27 @@ def test_out_of_memory_is_one_line(tmp_path):
     assert not (tmp_path / "out").exists()
 
 
+def _holds_every_photon(engine: str) -> bool:
+    """True while the engine holds all its photons at once (no batches): then counts are refused."""
+    from pipeline.resources import photons_held
+
+    return photons_held(engine, 10**13) == 10**13
+
+
+def test_trace_memory_is_flat_or_refused():
+    from pipeline import resources
+
+    for engine in ("kernel", "mesh"):
+        small, huge = resources.trace_bytes(engine, 10**6), resources.trace_bytes(engine, 10**13)
+        if _holds_every_photon(engine):
+            assert huge == pytest.approx(small * 10**7)
+        else:  # batches: one batch's memory whatever the count
+            assert huge == resources.trace_bytes(engine, resources.photons_held(engine, 10**13))
+
+
 def test_photons_beyond_the_memory_limit_are_refused_up_front(tmp_path):
+    if not _holds_every_photon("kernel"):
+        pytest.skip("the kernel traces in batches: no photon count is too large for its memory")
     design = write_design(tmp_path)
     p = hm.run_with_memory_limit(2 * 10**9, "trace", design, "--flat", "10", "--photons", 10**9)
     assert p.returncode == EXIT_MACHINE, p.stderr
@@ -151,15 +171,18 @@ def test_photons_beyond_the_memory_limit_are_refused_up_front(tmp_path):
     assert 0 < have <= 2.0  # the memory limit, not the machine's memory
 
 
-@pytest.mark.parametrize("args, needle", [
-    (["trace", "{design}", "--flat", "10", "--photons", str(10**13)], "--photons: tracing 10,000,000,000,000"),
-    (["trace", "{design}", "--flat", "10", "--engine", "mesh", "--photons", str(10**12)], "(mesh engine)"),
+@pytest.mark.parametrize("args, needle, engine", [
+    (["trace", "{design}", "--flat", "10", "--photons", str(10**13)], "--photons: tracing 10,000,000,000,000",
+     "kernel"),
+    (["trace", "{design}", "--flat", "10", "--engine", "mesh", "--photons", str(10**12)], "(mesh engine)", "mesh"),
     (["optimize", "{design}", "--out", "{out}", "--set", "surface.nx=200000", "--set", "surface.ny=200000"],
-     "surface.nx, surface.ny: a 200000 x 200000 grid"),
-    (["optimize", "{design}", "--out", "{out}", "--photons", str(10**12)], "ga.photons"),
-    (["run", "{design}", "--out", "{out}", "--verify-photons", str(10**12)], "--verify-photons"),
+     "surface.nx, surface.ny: a 200000 x 200000 grid", None),
+    (["optimize", "{design}", "--out", "{out}", "--photons", str(10**12)], "ga.photons", None),
+    (["run", "{design}", "--out", "{out}", "--verify-photons", str(10**12)], "--verify-photons", "mesh"),
 ])
-def test_sizes_that_cannot_fit_are_refused_up_front(tmp_path, capsys, args, needle):
+def test_sizes_that_cannot_fit_are_refused_up_front(tmp_path, capsys, args, needle, engine):
+    if engine and not _holds_every_photon(engine):
+        pytest.skip(f"the {engine} engine traces in batches: no photon count is too large for its memory")
     design = write_design(tmp_path)
     out = tmp_path / "out"
     argv = [a.format(design=design, out=out) for a in args]

@@ -24,7 +24,7 @@ REPORT = "report.md"
 
 @dataclass(frozen=True)
 class ReportSettings:
-    """How much tracing the report does (defaults: a few seconds at paper scale).
+    """How much tracing the report does (defaults: a few seconds for a 64 x 64 committed design).
 
     repeats, repeat_photons : the efficiency histogram: `repeats` traces of
         the same surface, `repeat_photons` each (None: the design's

@@ -50,12 +50,20 @@ RESULT_KEYS = ("efficiency", "stderr", "photons", "generation", "evaluations")
 
 
 def short_design(design, short: dict = SHORT):
-    """`design` with the optimiser's budget made small (settings checked as the CLI checks them)."""
+    """`design` with the optimiser's budget made small (settings checked as the CLI checks them).
+
+    Every budget setting the optimiser has is set: generations and population, the
+    photons per evaluation and of the final re-trace, and a total evaluation budget
+    (``evaluations``, where the optimiser has one) of population x (generations + 1).
+    """
     from pipeline.ga.settings import override
 
-    ga = override(design.ga, source="pipeline check", generations=short["generations"],
-                  population=short["population"], photons=short["photons_per_batch"] * design.ga.batches,
-                  retrace_photons=short["retrace_photons"])
+    budget = {"generations": short["generations"], "population": short["population"],
+              "photons": short["photons_per_batch"] * design.ga.batches,
+              "retrace_photons": short["retrace_photons"],
+              "evaluations": short["population"] * (short["generations"] + 1)}
+    known = {f.name for f in dataclasses.fields(design.ga)}
+    ga = override(design.ga, source="pipeline check", **{k: v for k, v in budget.items() if k in known})
     return design.replace(ga=ga)
 
 

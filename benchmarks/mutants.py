@@ -210,6 +210,10 @@ MUTANTS = [
 ]
 
 
+#: Compiled modules no other compiled module calls into: their own cache entries are all a
+#: mutant of them invalidates.
+NUMBA_LEAVES = {"kernel.py", "mesh.py"}
+
 #: The default run: the mutants issue 11 names, and one or two of every other area.
 QUICK = {"kernel-swap-reflector-walls-R", "source-isotropic-is-lambertian", "mesh-sensor-10pc-smaller",
          "mesh-max-reflections-45", "mesh-swap-reflector-walls-R", "mesh-sensor-efficiency-ignored",
@@ -243,6 +247,12 @@ def run_mutant(m: Mutant, tree: Path, timeout: float, every_test: bool = False) 
     saved = Path(tempfile.mkdtemp(prefix="mutant-cache-"))
     if cache.is_dir():
         shutil.copytree(cache, saved / "c", copy_function=shutil.copy2)
+        # numba keys a cached function on its own file only: a mutant of sources.py would leave
+        # kernel.py's compiled copy of the unmutated sources in place.  Unless the mutated file is
+        # one that no other compiled module calls into, compile the package afresh.
+        if path.name not in NUMBA_LEAVES:
+            for stale in list(cache.glob("*.nbi")) + list(cache.glob("*.nbc")):
+                stale.unlink()
     env = dict(os.environ, PYTHONPATH=str(tree), PYTHONDONTWRITEBYTECODE="1")
     t0 = time.perf_counter()
     try:

@@ -175,8 +175,8 @@ def test_photons_beyond_the_memory_limit_are_refused_up_front(tmp_path):
     (["trace", "{design}", "--flat", "10", "--photons", str(10**13)], "--photons: tracing 10,000,000,000,000",
      "kernel"),
     (["trace", "{design}", "--flat", "10", "--engine", "mesh", "--photons", str(10**12)], "(mesh engine)", "mesh"),
-    (["optimize", "{design}", "--out", "{out}", "--set", "surface.nx=200000", "--set", "surface.ny=200000"],
-     "surface.nx, surface.ny: a 200000 x 200000 grid", None),
+    (["optimize", "{design}", "--out", "{out}", "--set", "surface.nx=1024", "--set", "surface.ny=1024",
+      "--population", "100000"], "surface.nx, surface.ny: a 1024 x 1024 grid for 100000 individuals", None),
     (["optimize", "{design}", "--out", "{out}", "--photons", str(10**12)], "ga.photons", None),
     (["run", "{design}", "--out", "{out}", "--verify-photons", str(10**12)], "--verify-photons", "mesh"),
 ])
@@ -189,6 +189,18 @@ def test_sizes_that_cannot_fit_are_refused_up_front(tmp_path, capsys, args, need
     assert main(argv) == EXIT_MACHINE
     line = _one_line(capsys.readouterr().err)
     assert needle in line and "needs at least" in line and "available" in line, line
+    assert not out.exists()
+
+
+def test_a_grid_beyond_any_machine_is_refused_up_front(tmp_path, capsys):
+    """200,000 x 200,000 nodes (which once hung building the chromosome): one line, nothing written."""
+    design = write_design(tmp_path)
+    out = tmp_path / "out"
+    code = main(["optimize", str(design), "--out", str(out), "--set", "surface.nx=200000",
+                 "--set", "surface.ny=200000"])
+    line = _one_line(capsys.readouterr().err)
+    # the [surface] schema bounds the grid (bad input, 2); past it, the memory check (3)
+    assert (code, "surface.nx" in line) in ((2, True), (EXIT_MACHINE, True)), (code, line)
     assert not out.exists()
 
 

@@ -36,7 +36,8 @@ ROOT = Path(__file__).resolve().parents[1]
 PHYSICS = ["tests/test_optics_per_surface.py", "tests/test_engines_agree.py", "tests/test_kernel_physics.py"]
 #: The same, the paired engine comparison first (the mutants issue 11 names for it).
 PAIRED_FIRST = ["tests/test_engines_agree.py", "tests/test_optics_per_surface.py", "tests/test_kernel_physics.py"]
-GA = ["tests/test_ga_operators.py", "tests/test_ga_noise.py", "tests/test_resume_everything.py",
+GA = ["tests/test_ga_operators.py", "tests/test_ga_noise.py", "tests/test_optimizer_photons.py",
+      "tests/test_resume_everything.py",
       "tests/test_ga_run.py", "tests/test_ga_chromosome.py"]
 GEOMETRY = ["tests/test_geometry.py", "tests/test_verify.py"]
 VERIFY = ["tests/test_verify.py", "tests/test_verdict.py"]
@@ -154,6 +155,10 @@ MUTANTS = [
     M("ga-same-photons-every-generation", "pipeline/ga/run.py",
       "    return _seed(seed, 1, generation)", "    return _seed(seed, 1, 1)",
       tuple(GA), "every generation evaluated on the same photons", tuple(CHECK_OPTIMIZER)),
+    M("portfolio-same-common-photons", "pipeline/ga/portfolio.py",
+      "        common = _seed(self.seed, 1, step)", "        common = _seed(self.seed, 1, 0)",
+      ("tests/test_portfolio.py", *GA), "the portfolio compares every step on the same photons",
+      tuple(CHECK_OPTIMIZER)),
     # ---- geometry ------------------------------------------------------------------------
     M("geometry-thin-shell", "pipeline/geometry/shell.py",
       "    r2 = thickness**2 - dx**2 - dy**2", "    r2 = (0.5 * thickness)**2 - dx**2 - dy**2",

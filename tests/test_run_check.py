@@ -283,10 +283,11 @@ def test_check_runs_from_any_folder(tmp_path):
     env = dict(os.environ, PYTHONPATH=str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""))
     p = subprocess.run([sys.executable, "-m", "pipeline", "check", "--skip", "part", "--skip", "optimizer"],
                        cwd=tmp_path, env=env, capture_output=True, text=True, timeout=300)
-    assert p.returncode == 0, p.stderr
     designs = sorted(path.stem for path in (ROOT / "designs").glob("*.toml"))
+    referenced = all((ROOT / "designs" / name / "expected.json").is_file() for name in designs)
+    assert p.returncode == (0 if referenced else 1), p.stderr   # a design without a reference: incomplete
     assert [line.split()[0] for line in p.stdout.splitlines() if "trace" in line.split()[1:2]] == designs
-    assert f"{len(designs)} designs" in p.stdout
+    assert f"{len(designs)} designs" in p.stdout + p.stderr
 
 
 def test_adopt_writes_references_that_then_pass(tmp_path, capsys):

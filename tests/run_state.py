@@ -17,8 +17,9 @@ import numpy as np
 
 #: Keys (at any depth of the checkpoint meta) and history.csv columns that hold wall time.
 TIMING = {"seconds"}
-#: Output files compared byte for byte.
-OUTPUTS = ("surface.npz", "surface.json")
+#: Output files compared byte for byte: surface.json and every array file but the checkpoint
+#: (surface.npz, and whatever else the optimiser saves, such as initial.npz).
+JSON_OUTPUTS = ("surface.json",)
 
 
 def _drop_timing(x):
@@ -38,7 +39,9 @@ def run_state(folder: str | Path) -> dict:
     rows = list(csv.reader(io.StringIO((folder / "history.csv").read_text(encoding="utf-8"))))
     keep = [i for i, name in enumerate(rows[0]) if name not in TIMING]
     history = [[row[i] for i in keep] for row in rows]
-    files = {name: (folder / name).read_bytes() for name in OUTPUTS if (folder / name).is_file()}
+    names = [p.name for p in sorted(folder.glob("*.npz")) if p.name != "checkpoint.npz"]
+    names += [n for n in JSON_OUTPUTS if (folder / n).is_file()]
+    files = {name: (folder / name).read_bytes() for name in names}
     return {"arrays": arrays, "meta": _drop_timing(meta), "history": history, "files": files}
 
 
@@ -51,6 +54,7 @@ def assert_same_state(a: dict, b: dict) -> None:
         assert np.array_equal(x, y, equal_nan=x.dtype.kind == "f"), f"checkpoint array {name} differs"
     assert a["meta"] == b["meta"], "checkpoint meta differs (RNG state, counters, fingerprint)"
     assert a["history"] == b["history"], "history.csv differs (timing aside)"
-    assert sorted(a["files"]) == sorted(b["files"]) == sorted(OUTPUTS)
-    for name in OUTPUTS:
+    assert sorted(a["files"]) == sorted(b["files"]), (sorted(a["files"]), sorted(b["files"]))
+    assert {"surface.npz", "surface.json"} <= set(a["files"])
+    for name in a["files"]:
         assert a["files"][name] == b["files"][name], f"{name} differs"

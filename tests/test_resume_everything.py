@@ -48,7 +48,7 @@ def _resumed(design, out, stop_at):
     optimize(design, out, resume=True)
 
 
-@pytest.mark.parametrize("optimizer", ["ga", "cmaes"])
+@pytest.mark.parametrize("optimizer", ["portfolio", "ga", "cmaes"])
 def test_resume_after_an_exception_reproduces_everything(tmp_path, optimizer):
     design = load_design(tiny_design(tmp_path, generations=5))
     design = design.replace(ga=dataclasses.replace(design.ga, optimizer=optimizer))
@@ -112,6 +112,7 @@ nx = 16
 ny = 16
 modes = 4
 [ga]
+evaluations = 240
 population = 8
 generations = 4
 photons = 200

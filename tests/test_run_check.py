@@ -42,6 +42,7 @@ ny = 16
 modes = 4
 
 [ga]
+evaluations = 240
 population = 8
 generations = 2
 photons = 200

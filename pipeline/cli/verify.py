@@ -34,15 +34,19 @@ def add_args(p: argparse.ArgumentParser) -> None:
 
 
 def run(args) -> int:
+    from pipeline.cli.progress import trace_progress
     from pipeline.design import load_design
+    from pipeline.trace.mesh import BATCH
     from pipeline.verdict import check_skips, exit_code
     from pipeline.verify.report_json import failure_lines, summary
     from pipeline.verify.stage import verify
 
     skip = check_skips(args.skip, CHECKS)
     design = load_design(args.design)
-    doc = verify(design, args.mesh, args.photons, args.seed, claim=args.claim, out_dir=args.out,
-                 skip=skip)
+    photons = args.photons if args.photons is not None else design.verify.photons
+    with trace_progress(photons, f"{design.name} (verify, mesh)", BATCH) as progress:
+        doc = verify(design, args.mesh, args.photons, args.seed, claim=args.claim, out_dir=args.out,
+                     progress=progress, skip=skip)
     if args.json:
         print(json.dumps(doc))
     else:

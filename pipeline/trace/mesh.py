@@ -2,14 +2,27 @@
 
 Traces the same trap as the kernel, with the reflector given as any triangle
 mesh in the box frame: an exported STL, or a heightfield turned into a mesh.
-It shares the photon sources and the physics definition with the kernel
-(`pipeline.trace.sources`, the rules in DESIGN.md), not the intersection code:
-the window and walls are analytic planes, everything else is Embree.
+It shares the photon sources and the physics with the kernel -- the very same
+functions: `pipeline.trace.sources` for the photons and
+`pipeline.trace.interaction` for what happens at every hit -- not the
+intersection code: the window, the walls and the guide's faces are analytic
+planes, the reflector is Embree's.
 
 The bounce loop is vectorised over the live photons; each bounce's Embree
-query is split across threads (embreex releases the GIL), so both cores work.
-Embree works in float32, so every relaunch starts a hair (`RELAUNCH_MM`) off
-the surface along its normal, or Embree reports the surface the photon sits on.
+query (only for the photons above the guide, where the reflector is) is
+split across threads (embreex releases the GIL), so both cores work.
+
+Embree works in float32; the photons do not.  Each photon keeps its exact
+float64 position (on the surface it last met, as in the kernel); only the
+Embree query starts a hair (`RELAUNCH_MM`) off that surface along its normal,
+or Embree would report the surface the photon sits on.  Embree's answer is
+then refined in float64 (`_refine`): the true ray is intersected with the
+reported triangle's plane, and when the point falls outside that triangle
+(the query ray ran beside the true one), the triangles around it are tested
+exactly.  So the mesh engine follows the photon the kernel
+follows to rounding, and a paired comparison of the two sees geometry, not
+float32.  Long runs go in batches of `BATCH` photons whose counts are summed,
+so memory stays flat.
 """
 
 from __future__ import annotations
@@ -22,22 +35,29 @@ import numpy as np
 
 from numba import njit, prange
 
-from pipeline.trace.result import TraceResult, outcome_counts
-from pipeline.trace.scene import (
-    P_DEPTH, P_FACE, P_HEIGHT, P_MAXREF, P_R_REFLECTOR, P_R_WALLS, P_R_WINDOW, P_SENSOR_EFF,
-    P_U0, P_U1, P_V0, P_V1, P_WIDTH, REFLECTOR, WINDOW, X0, X1, Y0, Y1, Scene,
+from pipeline.trace.batches import batch_ranges
+from pipeline.trace.interaction import (
+    ALIVE, face_has_sensor, interact, is_dichroic_window, physics, plane_normal, region_planes, sensor_at,
+    window_transmission,
 )
-from pipeline.trace.sources import DRAW_SENSOR, DRAW_SURVIVAL, sample_photons, stream_key, uniform
+from pipeline.trace.result import TraceResult, Tally
+from pipeline.trace.scene import (
+    GUIDE_BOTTOM, GUIDE_TOP, HIGH, LOW, P_DEPTH, P_G_BOTTOM, P_G_TOP, P_GUIDE, P_WIDTH, REFLECTOR,
+    WINDOW, X0, X1, Y0, Y1, Scene,
+)
+from pipeline.trace.sources import sample_photons, stream_key
 
 #: Offset (mm) of each relaunch along the surface normal, above float32's
 #: resolution at 100 mm (~8e-6 mm).
 RELAUNCH_MM = 1e-4
-#: A wall hit this far (mm) above the wall height is outside the box.
-WALL_TOP_SLACK = 1e-6
 #: Photons per Embree call on each thread.
 CHUNK = 65536
-
-OUT_DETECTED, OUT_ABSORBED, OUT_LIMIT, OUT_ESCAPED = 0, 1, 2, 3
+#: A hit closer than this (mm along the unit ray) is the surface the photon
+#: starts on (as in the kernel).
+T_MIN = 1e-9
+#: Photons per batch: the live arrays (~150 bytes a photon with Embree's
+#: copies) are dropped before the next batch.
+BATCH = 1 << 18
 
 
 class MeshScene:
@@ -60,6 +80,8 @@ class MeshScene:
                              f"{vertices.shape} and {faces.shape}")
         if faces.size and (faces.min() < 0 or faces.max() >= len(vertices)):
             raise ValueError("faces index vertices that do not exist")
+        #: the mesh's lowest point, mm (it must clear a light guide)
+        self.zmin = float(vertices[:, 2].min()) if len(vertices) else np.inf
         self.scene = rtcore_scene.EmbreeScene()
         TriangleMesh(scene=self.scene, vertices=vertices.astype(np.float32),
                      indices=faces.astype(np.int32))
@@ -69,8 +91,31 @@ class MeshScene:
         # Degenerate triangles keep a zero normal; Embree never reports them.
         self.normals = np.divide(normals, length[:, None], out=np.zeros_like(normals),
                                  where=length[:, None] > 0)
+        self._faces = faces
+        self._corners = np.ascontiguousarray(tri)
+        self._around = None
         self.threads = threads or max(1, min(os.cpu_count() or 1, 8))
         self._pool = ThreadPoolExecutor(self.threads) if self.threads > 1 else None
+
+    @property
+    def corners(self) -> np.ndarray:
+        """float64 corners (f, 3, 3), mm: for the exact refinement of Embree's hits."""
+        return self._corners
+
+    def _neighbours(self):
+        if self._around is None:  # built on the first trace (ray queries alone do not need it)
+            self._around = _vertex_neighbours(self._faces, int(self._faces.max()) + 1 if self._faces.size else 0)
+        return self._around
+
+    @property
+    def around_start(self) -> np.ndarray:
+        """CSR offsets of `around`, (f + 1,) int64."""
+        return self._neighbours()[0]
+
+    @property
+    def around(self) -> np.ndarray:
+        """The triangles sharing a vertex with each triangle, CSR (int32)."""
+        return self._neighbours()[1]
 
     @classmethod
     def from_trimesh(cls, mesh, threads: int | None = None) -> "MeshScene":
@@ -100,36 +145,176 @@ class MeshScene:
             list(self._pool.map(run, ranges))
         return t, prim
 
+    def nearest_faces(self, origins32: np.ndarray, dirs32: np.ndarray) -> np.ndarray:
+        """Embree's nearest triangle of each ray (n,) int32, -1 for a miss.
+
+        origins32, dirs32 : (n, 3) float32, C-contiguous (no copies made).
+        """
+        n = len(origins32)
+        prim = np.empty(n, dtype=np.int32)
+        o32 = np.ascontiguousarray(origins32, dtype=np.float32)
+        d32 = np.ascontiguousarray(dirs32, dtype=np.float32)
+
+        def run(lo_hi):
+            lo, hi = lo_hi
+            prim[lo:hi] = self.scene.run(o32[lo:hi], d32[lo:hi])
+
+        step = max(1, min(CHUNK, -(-n // self.threads)))
+        ranges = [(lo, min(n, lo + step)) for lo in range(0, n, step)]
+        if self._pool is None or len(ranges) == 1:
+            for r in ranges:
+                run(r)
+        else:
+            list(self._pool.map(run, ranges))
+        return prim
+
     def close(self) -> None:
         if self._pool is not None:
             self._pool.shutdown(wait=True)
             self._pool = None
 
 
-@njit(cache=True, parallel=True, error_model="numpy")
-def _advance(params, key, first, o, d, slot, nref, t_mesh, prim, normals, outcome, nref_out, keep):
-    """One bounce of every live photon, given Embree's nearest mesh hit.
+def _vertex_neighbours(faces: np.ndarray, n_vertices: int):
+    """For each triangle, the triangles sharing a vertex with it (itself included), as CSR.
 
-    Finds the nearest analytic plane (window, walls), picks the nearer of it
-    and the mesh, and applies the physics: escape, detection, the reflection
-    limit, survival, and the specular reflection with its relaunch offset.
-    Updates o, d, nref in place; marks in `keep` the photons still alive and
-    writes the others' outcome and reflection count at their slot (photon
-    id = first + slot).
+    Returns (start (f + 1,) int64, around (m,) int32): triangle k's
+    neighbours are around[start[k]:start[k + 1]].
     """
-    width, depth, height = params[P_WIDTH], params[P_DEPTH], params[P_HEIGHT]
-    face = int(params[P_FACE])
-    u0, u1, v0, v1 = params[P_U0], params[P_U1], params[P_V0], params[P_V1]
-    max_ref = int(params[P_MAXREF])
-    sensor_eff = params[P_SENSOR_EFF]
-    for q in prange(o.shape[0]):
-        ox, oy, oz = o[q, 0], o[q, 1], o[q, 2]
-        dx, dy, dz = d[q, 0], d[q, 1], d[q, 2]
-        # analytic planes: window z = 0 and the four walls
+    f = len(faces)
+    if f == 0:
+        return np.zeros(1, dtype=np.int64), np.zeros(0, dtype=np.int32)
+    tri_of = faces.ravel()
+    order = np.argsort(tri_of, kind="stable")
+    by_vertex = (order // 3).astype(np.int32)          # triangles, grouped by vertex
+    v_start = np.searchsorted(tri_of[order], np.arange(n_vertices + 1))
+    return _gather_neighbours(np.ascontiguousarray(faces, dtype=np.int64), v_start.astype(np.int64),
+                              by_vertex)
+
+
+@njit(cache=True)
+def _gather_neighbours(faces, v_start, by_vertex):
+    f = faces.shape[0]
+    start = np.zeros(f + 1, dtype=np.int64)
+    for k in range(f):
+        n = 0
+        for c in range(3):
+            v = faces[k, c]
+            n += v_start[v + 1] - v_start[v]
+        start[k + 1] = start[k] + n
+    around = np.empty(start[f], dtype=np.int32)
+    for k in range(f):
+        m = start[k]
+        for c in range(3):
+            v = faces[k, c]
+            for i in range(v_start[v], v_start[v + 1]):
+                around[m] = by_vertex[i]
+                m += 1
+    return start, around
+
+
+@njit(cache=True, inline="always")
+def _hit_triangle(corners, normals, f, ox, oy, oz, dx, dy, dz):
+    """Exact (float64) distance along the ray to triangle f, or inf when it misses it."""
+    nx, ny, nz = normals[f, 0], normals[f, 1], normals[f, 2]
+    denom = dx * nx + dy * ny + dz * nz
+    if denom == 0.0:
+        return np.inf
+    ax, ay, az = corners[f, 0, 0], corners[f, 0, 1], corners[f, 0, 2]
+    t = ((ax - ox) * nx + (ay - oy) * ny + (az - oz) * nz) / denom
+    if not t > T_MIN:
+        return np.inf
+    px, py, pz = ox + t * dx, oy + t * dy, oz + t * dz
+    # inside: the point is on the inner side of each edge (a relative tolerance of 1e-9)
+    for e in range(3):
+        bx, by, bz = corners[f, e, 0], corners[f, e, 1], corners[f, e, 2]
+        cx, cy, cz = corners[f, (e + 1) % 3, 0], corners[f, (e + 1) % 3, 1], corners[f, (e + 1) % 3, 2]
+        ex, ey, ez = cx - bx, cy - by, cz - bz
+        qx, qy, qz = px - bx, py - by, pz - bz
+        side = (ey * qz - ez * qy) * nx + (ez * qx - ex * qz) * ny + (ex * qy - ey * qx) * nz
+        if side < -1e-9 * (ex * ex + ey * ey + ez * ez):
+            return np.inf
+    return t
+
+
+@njit(cache=True, inline="always")
+def _refine(corners, normals, around_start, around, ox, oy, oz, dx, dy, dz, prim, from_prim):
+    """The exact nearest reflector hit of the true ray, from Embree's hit of the query ray.
+
+    prim : Embree's triangle (or -1); from_prim : the triangle the photon just
+    left (or -1), never hit again (a plane meets a ray leaving it only at its
+    start).  Returns (t, triangle) with t = inf, -1 when nothing is hit.
+
+    A hit the query ray cannot see -- nearer than its 1e-4 mm offset, in a
+    crease next to the triangle just left, or a graze of a ridge the offset
+    ray passes beside -- is missed, as in Embree alone.  Testing the triangles
+    around the one just left on every bounce cost more than the rest of the
+    bounce and bought little: over 5 x 10^5 photons of five features, 3
+    ended differently from the kernel with it, 4 without.
+    """
+    best_t = np.inf
+    best = -1
+    if prim >= 0:
+        t = _hit_triangle(corners, normals, prim, ox, oy, oz, dx, dy, dz) if prim != from_prim else np.inf
+        if t < np.inf:
+            best_t, best = t, prim
+        else:
+            # the query ray ran beside the true one: the true hit is on a triangle around prim
+            for i in range(around_start[prim], around_start[prim + 1]):
+                c = around[i]
+                if c == prim or c == from_prim:
+                    continue
+                t = _hit_triangle(corners, normals, c, ox, oy, oz, dx, dy, dz)
+                if t < best_t:
+                    best_t, best = t, c
+    return best_t, best
+
+
+# Per-photon state of the bounce loop, packed so that dropping the finished
+# photons is three fancy-indexings, not ten.
+#: float64 columns: position (exact), direction
+F_O, F_D = 0, 3
+#: int32 columns: output slot (photon id = first + slot), reflections, segments, sensor hits,
+#: region, the reflector triangle just left (-1: none)
+I_SLOT, I_NREF, I_NSEG, I_NSENS, I_REGION, I_FROM = 0, 1, 2, 3, 4, 5
+
+
+@njit(cache=True, error_model="numpy")
+def _advance_block(params, key, first, fs, ist, qo32, qd32, prim, corners, normals, around_start, around,
+                   outcome, nref_out, nseg_out, keep, lo, hi):
+    """One bounce of live photons lo .. hi-1, given Embree's nearest triangle for each query ray.
+
+    A serial loop, called once per block of photons from the parallel
+    `_advance`: inside a prange body numba reference-counts (atomically, from
+    both threads) every array passed to the physics on every photon, which
+    made a bounce ten times slower; per block it costs nothing.
+
+    Refines Embree's hit exactly (`_refine`), finds the nearest analytic
+    plane (walls, and the window or guide faces bounding the photon's
+    region), picks the nearer of it and the mesh (which only the top region
+    reaches), and hands the hit to the shared `interaction.interact`.
+    Updates the state `fs` (F_*), `ist` (I_*) and the next float32 query ray
+    (`qo32` its origin, off the surface; `qd32` its direction) in place; marks in `keep` the
+    photons still alive and writes the others' fate, reflections and
+    segments at their slot.
+    """
+    params = params.copy()  # private: reference counts on it stay on this thread
+    phys = physics(params)
+    width, depth = params[P_WIDTH], params[P_DEPTH]
+    has_guide = params[P_GUIDE] > 0.0
+    g_bottom, g_top = params[P_G_BOTTOM], params[P_G_TOP]
+    top_region = HIGH if has_guide else LOW
+    for q in range(lo, hi):
+        ox, oy, oz = fs[q, F_O], fs[q, F_O + 1], fs[q, F_O + 2]
+        dx, dy, dz = fs[q, F_D], fs[q, F_D + 1], fs[q, F_D + 2]
+        reg = ist[q, I_REGION]
+        z_below, s_below, z_above, s_above = region_planes(has_guide, g_bottom, g_top, reg)
+        # analytic planes: the walls and the region's horizontal planes
         t = np.inf
         s = -1
         if dz < 0.0:
-            t, s = -oz / dz, WINDOW
+            t, s = (z_below - oz) / dz, s_below
+        elif dz > 0.0 and s_above >= 0:
+            t, s = (z_above - oz) / dz, s_above
         if dx != 0.0:
             tt = ((width if dx > 0.0 else 0.0) - ox) / dx
             if tt < t:
@@ -138,15 +323,15 @@ def _advance(params, key, first, o, d, slot, nref, t_mesh, prim, normals, outcom
             tt = ((depth if dy > 0.0 else 0.0) - oy) / dy
             if tt < t:
                 t, s = tt, (Y1 if dy > 0.0 else Y0)
-        if t_mesh[q] < t:
-            t, s = t_mesh[q], REFLECTOR
-        k = slot[q]
+        f = -1
+        if reg == top_region:
+            tm, f = _refine(corners, normals, around_start, around, ox, oy, oz, dx, dy, dz,
+                            prim[q], ist[q, I_FROM])
+            if tm < t:
+                t, s = tm, REFLECTOR
+        k = ist[q, I_SLOT]
         photon = first + k
-        keep[q] = False
-        if s < 0:
-            outcome[k] = OUT_ESCAPED
-            nref_out[k] = nref[q]
-            continue
+        n_seg = ist[q, I_NSEG] + 1
         px, py, pz = ox + t * dx, oy + t * dy, oz + t * dz
         if s == WINDOW:
             pz = 0.0
@@ -158,67 +343,120 @@ def _advance(params, key, first, o, d, slot, nref, t_mesh, prim, normals, outcom
             py = 0.0
         elif s == Y1:
             py = depth
-        if s != REFLECTOR and s != WINDOW and pz > height + WALL_TOP_SLACK:
-            outcome[k] = OUT_ESCAPED  # out over the walls
-            nref_out[k] = nref[q]
-            continue
-        if s == face:
-            if s == WINDOW:
-                fu, fv = px, py
-            elif s == X0 or s == X1:
-                fu, fv = py, pz
-            else:
-                fu, fv = px, pz
-            if u0 <= fu <= u1 and v0 <= fv <= v1:
-                if sensor_eff < 1.0 and uniform(key, photon, DRAW_SENSOR) >= sensor_eff:
-                    outcome[k] = OUT_ABSORBED
-                else:
-                    outcome[k] = OUT_DETECTED
-                nref_out[k] = nref[q]
-                continue
-        n_ref = nref[q] + 1
-        if n_ref > max_ref:
-            outcome[k] = OUT_LIMIT
-            nref_out[k] = nref[q]
-            continue
+        elif s == GUIDE_BOTTOM:
+            pz = g_bottom
+        elif s == GUIDE_TOP:
+            pz = g_top
         if s == REFLECTOR:
-            r = params[P_R_REFLECTOR]
-        elif s == WINDOW:
-            r = params[P_R_WINDOW]
-        else:
-            r = params[P_R_WALLS]
-        if r < 1.0 and uniform(key, photon, DRAW_SURVIVAL + n_ref) >= r:
-            outcome[k] = OUT_ABSORBED
-            nref_out[k] = n_ref
-            continue
-        if s == REFLECTOR:
-            f = prim[q]
             nx_, ny_, nz_ = normals[f, 0], normals[f, 1], normals[f, 2]
             if nx_ * dx + ny_ * dy + nz_ * dz > 0.0:  # face the incoming ray
                 nx_, ny_, nz_ = -nx_, -ny_, -nz_
-        elif s == WINDOW:
-            nx_, ny_, nz_ = 0.0, 0.0, 1.0
-        elif s == X0:
-            nx_, ny_, nz_ = 1.0, 0.0, 0.0
-        elif s == X1:
-            nx_, ny_, nz_ = -1.0, 0.0, 0.0
-        elif s == Y0:
-            nx_, ny_, nz_ = 0.0, 1.0, 0.0
         else:
-            nx_, ny_, nz_ = 0.0, -1.0, 0.0
-        dn = 2.0 * (dx * nx_ + dy * ny_ + dz * nz_)
-        dx, dy, dz = dx - dn * nx_, dy - dn * ny_, dz - dn * nz_
-        norm = 1.0 / np.sqrt(dx * dx + dy * dy + dz * dz)
-        d[q, 0], d[q, 1], d[q, 2] = dx * norm, dy * norm, dz * norm
-        o[q, 0] = px + RELAUNCH_MM * nx_
-        o[q, 1] = py + RELAUNCH_MM * ny_
-        o[q, 2] = pz + RELAUNCH_MM * nz_
-        nref[q] = n_ref
+            nx_, ny_, nz_ = plane_normal(s, dz)
+        sensor, eff, refl = -1, 0.0, 0.0
+        if face_has_sensor(phys, s):
+            sensor, eff, refl = sensor_at(params, s, px, py, pz)
+        t_window = 0.0
+        if is_dichroic_window(phys, s):
+            t_window = window_transmission(params, dx, dy, dz, nx_, ny_, nz_)
+        fate, dx, dy, dz, reg, n_ref, n_sens = interact(
+            phys, key, photon, s, sensor, eff, refl, t_window, reg, pz, t, dx, dy, dz, nx_, ny_, nz_,
+            ist[q, I_NREF], n_seg, ist[q, I_NSENS])
+        if fate != ALIVE:
+            keep[q] = False
+            outcome[k] = fate
+            nref_out[k] = n_ref
+            nseg_out[k] = n_seg
+            continue
+        if s == GUIDE_BOTTOM or s == GUIDE_TOP:
+            # analytic and far from the mesh: the region decides what comes next
+            ex, ey, ez = 0.0, 0.0, 0.0
+        elif dx * nx_ + dy * ny_ + dz * nz_ >= 0.0:
+            ex, ey, ez = nx_, ny_, nz_
+        else:
+            ex, ey, ez = -nx_, -ny_, -nz_
+        fs[q, F_O], fs[q, F_O + 1], fs[q, F_O + 2] = px, py, pz
+        fs[q, F_D], fs[q, F_D + 1], fs[q, F_D + 2] = dx, dy, dz
+        qo32[q, 0] = px + RELAUNCH_MM * ex
+        qo32[q, 1] = py + RELAUNCH_MM * ey
+        qo32[q, 2] = pz + RELAUNCH_MM * ez
+        qd32[q, 0], qd32[q, 1], qd32[q, 2] = dx, dy, dz
+        ist[q, I_FROM] = f if s == REFLECTOR else -1
+        ist[q, I_NREF] = n_ref
+        ist[q, I_NSEG] = n_seg
+        ist[q, I_NSENS] = n_sens
+        ist[q, I_REGION] = reg
         keep[q] = True
 
 
+#: Photons per block of the parallel bounce.
+PHOTONS_PER_TASK = 256
+
+
+@njit(cache=True, parallel=True)
+def _advance(params, key, first, fs, ist, qo32, qd32, prim, corners, normals, around_start, around,
+             outcome, nref_out, nseg_out, keep):
+    """One bounce of every live photon (`_advance_block` over blocks, on every core)."""
+    n = fs.shape[0]
+    for blk in prange((n + PHOTONS_PER_TASK - 1) // PHOTONS_PER_TASK):
+        lo = blk * PHOTONS_PER_TASK
+        _advance_block(params, key, first, fs, ist, qo32, qd32, prim, corners, normals, around_start, around,
+                       outcome, nref_out, nseg_out, keep, lo, min(n, lo + PHOTONS_PER_TASK))
+
+
+#: Below this many live photons a bounce runs on one thread: a parallel
+#: launch costs more than their work (the long tail of photons trapped in a
+#: guide makes thousands of such bounces).
+SERIAL_BELOW = 2048
+
+
+def _trace_batch(params, mesh_scene: MeshScene, key, top_region: int, first: int, photons: int):
+    """Per-photon fates, reflections and segments of photons first .. first+photons-1."""
+    o, d, region = sample_photons(params, key, first, photons)
+    fs = np.empty((photons, 6))
+    fs[:, F_O:F_O + 3] = o
+    fs[:, F_D:F_D + 3] = d
+    ist = np.zeros((photons, 6), dtype=np.int32)
+    ist[:, I_SLOT] = np.arange(photons)
+    ist[:, I_REGION] = region
+    ist[:, I_FROM] = -1
+    qo32 = o.astype(np.float32)   # the next query ray, as Embree takes it
+    qd32 = d.astype(np.float32)
+    outcome = np.full(photons, -1, dtype=np.int16)
+    nref_out = np.zeros(photons, dtype=np.int32)
+    nseg_out = np.zeros(photons, dtype=np.int32)
+    ms = mesh_scene
+    while len(fs):
+        up = ist[:, I_REGION] == top_region
+        if up.all():
+            prim = ms.nearest_faces(qo32, qd32)
+        else:
+            prim = np.full(len(fs), -1, dtype=np.int32)
+            if up.any():
+                prim[up] = ms.nearest_faces(qo32[up], qd32[up])
+        keep = np.empty(len(fs), dtype=np.bool_)
+        args = (params, key, first, fs, ist, qo32, qd32, prim, ms.corners, ms.normals, ms.around_start,
+                ms.around, outcome, nref_out, nseg_out, keep)
+        if len(fs) >= SERIAL_BELOW:
+            _advance(*args)
+        else:
+            _advance_block(*args, 0, len(fs))
+        if not keep.all():
+            fs, ist, qo32, qd32 = fs[keep], ist[keep], qo32[keep], qd32[keep]
+    return outcome, nref_out, nseg_out
+
+
+def photon_fates(scene: Scene, mesh_scene: MeshScene, photons: int, seed: int, first_photon: int = 0):
+    """Each photon's fate, reflections and segments (for paired comparisons of engines).
+
+    Same arrays as `pipeline.trace.kernel.photon_fates`.
+    """
+    top = HIGH if scene.guide is not None else LOW
+    return _trace_batch(scene.params, mesh_scene, np.uint64(stream_key(seed)), top, first_photon, photons)
+
+
 def trace_mesh(scene: Scene, mesh_scene: MeshScene, photons: int, seed: int,
-               first_photon: int = 0) -> TraceResult:
+               first_photon: int = 0, progress=None) -> TraceResult:
     """Trace `photons` photons through the trap whose reflector is a triangle mesh.
 
     Parameters
@@ -228,29 +466,24 @@ def trace_mesh(scene: Scene, mesh_scene: MeshScene, photons: int, seed: int,
         The reflector (any triangles, box frame, mm).  Build it once with
         `MeshScene.from_trimesh(mesh)` and reuse it across calls.
     photons : int
+        Traced in batches of `BATCH` whose counts are summed.
     seed : int
         Same stream as the kernel's: the same seed starts the same photons.
+    progress : callable, optional
+        Called after each batch with the photons traced so far.
     """
     if photons < 1:
         raise ValueError(f"expected photons >= 1, got {photons}")
+    if scene.guide is not None and not mesh_scene.zmin > scene.guide.top:
+        raise ValueError(f"the reflector mesh (lowest point {mesh_scene.zmin:g} mm) dips into the guide "
+                         f"(top face at {scene.guide.top:g} mm)")
     start = time.perf_counter()
     key = np.uint64(stream_key(seed))
     params = scene.params
-    o, d = sample_photons(params, key, first_photon, photons)
-    # slot: index into the per-photon outputs; the photon id is first_photon + slot
-    slot = np.arange(photons, dtype=np.int64)
-    nref_live = np.zeros(photons, dtype=np.int64)
-    outcome = np.full(photons, -1, dtype=np.int8)
-    nref = np.zeros(photons, dtype=np.int64)
-    segments = 0
-    while slot.size:
-        segments += slot.size
-        t_mesh, prim = mesh_scene.intersect(o, d)
-        keep = np.empty(slot.size, dtype=np.bool_)
-        _advance(params, key, first_photon, o, d, slot, nref_live, t_mesh, prim,
-                 mesh_scene.normals, outcome, nref, keep)
-        if not keep.all():
-            o, d, slot, nref_live = o[keep], d[keep], slot[keep], nref_live[keep]
-    counts = outcome_counts(outcome, nref, scene.max_reflections)
-    return TraceResult(engine="mesh", photons=photons, segments=int(segments), seed=seed,
-                       seconds=time.perf_counter() - start, **counts)
+    top = HIGH if scene.guide is not None else LOW
+    tally = Tally(scene.n_sensors, scene.max_reflections)
+    for lo, n in batch_ranges(first_photon, photons, BATCH):
+        tally.add(*_trace_batch(params, mesh_scene, key, top, lo, n))
+        if progress is not None:
+            progress(lo + n - first_photon)
+    return tally.result("mesh", seed, time.perf_counter() - start)

@@ -107,7 +107,7 @@ def printability_checks(design, mesh, folder: Path, geometry: dict | None) -> di
 
 def verify(design, mesh_path, photons: int | None = None, seed: int | None = None, *,
            claim: str | Path | None = None, out_dir: str | Path | None = None,
-           write: bool = True, skip=()) -> dict:
+           write: bool = True, progress=None, skip=()) -> dict:
     """Re-trace an exported part, check it is printable; return (and write) verify.json.
 
     Parameters
@@ -124,6 +124,8 @@ def verify(design, mesh_path, photons: int | None = None, seed: int | None = Non
         Where verify.json goes (default: next to the mesh).
     write : bool
         Write verify.json (atomically).
+    progress : callable, optional
+        Called with the photons re-traced so far, after each batch.
     skip : iterable of str
         Checks (names in `CHECKS`) to leave out on purpose: they do not make
         the verdict incomplete (`pipeline.verdict`).
@@ -162,6 +164,9 @@ def verify(design, mesh_path, photons: int | None = None, seed: int | None = Non
     mesh, fmt = load_part(path, v.step_tolerance)
     if not np.all(np.isfinite(mesh.vertices)):
         raise InputError(str(path), None, "vertices contain NaN or infinite coordinates")
+    from pipeline.design import check_reflector_clear
+
+    check_reflector_clear(design, float(mesh.vertices[:, 2].min()), str(path))
     claims = find_claims(folder, Path(claim) if claim is not None else None)
     timings["load_s"] = time.perf_counter() - t0
 
@@ -172,7 +177,7 @@ def verify(design, mesh_path, photons: int | None = None, seed: int | None = Non
     t0 = time.perf_counter()
     from pipeline.verify.retrace import retrace
 
-    result = retrace(design, mesh, photons, seed)
+    result = retrace(design, mesh, photons, seed, progress=progress)
     timings["retrace_s"] = time.perf_counter() - t0
     checks = with_states(efficiency_checks(result, claims, v) | checks, skip)
 

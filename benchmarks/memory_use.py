@@ -39,7 +39,7 @@ def slope(label, sizes, run, unit, constant) -> None:
     a, b = (peak_mb(*run(s)) for s in sizes)
     per = (b - a) * 2**20 / (sizes[1] - sizes[0])
     print(f"{label:42s} {sizes[0]:>10,} -> {sizes[1]:>10,} {unit:8s}: {a:7.0f} -> {b:7.0f} MB, "
-          f"{per:8.1f} B/{unit}; resources.py uses {constant}")
+          f"{per:8.1f} B/{unit}; resources.py: {constant}")
 
 
 def main() -> None:
@@ -52,12 +52,20 @@ def main() -> None:
     surface = ROOT / "designs" / "arapuca-isotropic" / "surface.npz"
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
-        slope("pipeline trace --surface (kernel), photons", (10**6, 10**7),
-              lambda n: ("trace", design, "--surface", surface, "--photons", n, "--json"), "photon",
-              resources.BYTES_PER_PHOTON["kernel"])
-        slope("pipeline trace --engine mesh, photons", (10**6, 4 * 10**6),
-              lambda n: ("trace", design, "--surface", surface, "--engine", "mesh", "--photons", n, "--json"),
-              "photon", resources.BYTES_PER_PHOTON["mesh"])
+        kernel_batch = resources.photons_held("kernel", 10**12)
+        mesh_batch = resources.photons_held("mesh", 10**12)
+        print(f"photons held at once: kernel {kernel_batch:,}, mesh {mesh_batch:,} "
+              f"({'batches' if kernel_batch < 10**12 else 'all of them'})")
+        kernel_run = lambda n: ("trace", design, "--surface", surface, "--photons", n, "--json")
+        mesh_run = lambda n: ("trace", design, "--surface", surface, "--engine", "mesh", "--photons", n, "--json")
+        # per photon held: below one batch; then flat (or not) beyond it
+        slope("pipeline trace --surface (kernel), photons", (min(10**5, kernel_batch // 10),
+                                                             min(10**6, kernel_batch)),
+              kernel_run, "photon", resources.BYTES_PER_PHOTON["kernel"])
+        slope("  beyond one batch", (min(10**6, kernel_batch), 10**7), kernel_run, "photon", "0 when batched")
+        slope("pipeline trace --engine mesh, photons", (min(2 * 10**4, mesh_batch // 10), min(2 * 10**5, mesh_batch)),
+              mesh_run, "photon", resources.BYTES_PER_PHOTON["mesh"])
+        slope("  beyond one batch", (min(2 * 10**5, mesh_batch), 2 * 10**6), mesh_run, "photon", "0 when batched")
         for n in (500, 1500):
             save_surface(tmp / f"plane{n}.npz",
                          Heightfield.from_function(100.0, 80.0, n, n, lambda X, Y: 10 + 0.01 * X))

@@ -60,39 +60,45 @@ class Mutant:
 
 M = Mutant
 MUTANTS = [
-    # ---- physics: the heightfield kernel ------------------------------------------
-    M("kernel-swap-reflector-walls-R", "pipeline/trace/kernel.py",
-      "            if s == REFLECTOR:\n                r = r_reflector\n            elif s == WINDOW:\n"
-      "                r = r_window\n            else:\n                r = r_walls",
-      "            if s == REFLECTOR:\n                r = r_walls\n            elif s == WINDOW:\n"
-      "                r = r_window\n            else:\n                r = r_reflector",
-      tuple(PHYSICS), "the reflector's and the walls' reflectivity swapped (issue 11)"),
-    M("kernel-max-reflections-minus-5", "pipeline/trace/kernel.py",
-      "    max_ref = int(params[P_MAXREF])\n    r_reflector",
-      "    max_ref = int(params[P_MAXREF]) - 5\n    r_reflector", tuple(PHYSICS),
-      "five reflections fewer than max_reflections"),
-    M("kernel-limit-off-by-one", "pipeline/trace/kernel.py",
-      "            nref += 1\n            if nref > max_ref:", "            nref += 1\n            if nref >= max_ref:",
-      tuple(PHYSICS), "the reflection limit one too early"),
-    M("kernel-sensor-10pc-smaller", "pipeline/trace/kernel.py",
-      "                if u0 <= fu <= u1 and v0 <= fv <= v1:",
-      "                if u0 + 0.025 * (u1 - u0) <= fu <= u1 - 0.025 * (u1 - u0) and "
-      "v0 + 0.025 * (v1 - v0) <= fv <= v1 - 0.025 * (v1 - v0):",
-      tuple(PHYSICS), "the kernel's sensor 5 % narrower on each axis (about 10 % of its area)"),
-    M("kernel-sensor-efficiency-ignored", "pipeline/trace/kernel.py",
-      "                    if sensor_eff < 1.0 and uniform(key, photon, DRAW_SENSOR) >= sensor_eff:",
-      "                    if False:", tuple(PHYSICS), "every photon on the sensor detected"),
-    M("kernel-one-survival-draw", "pipeline/trace/kernel.py",
-      "uniform(key, photon, DRAW_SURVIVAL + nref) >= r", "uniform(key, photon, DRAW_SURVIVAL) >= r",
-      tuple(PHYSICS), "the same survival draw for every reflection of a photon"),
-    M("kernel-half-reflection", "pipeline/trace/kernel.py",
-      "                dn = 2.0 * (dx * nx_ + dy * ny_ + dz * nz_)",
-      "                dn = 1.9 * (dx * nx_ + dy * ny_ + dz * nz_)", tuple(PHYSICS),
-      "the reflector's reflection not specular (normal component 0.9 instead of -1)"),
-    M("kernel-wall-flips-y", "pipeline/trace/kernel.py",
-      "                elif s == X0 or s == X1:\n                    dx = -dx",
-      "                elif s == X0 or s == X1:\n                    dy = -dy", tuple(PHYSICS),
-      "a wall at x = 0 or W reflects the wrong component"),
+    # ---- physics written once (pipeline/trace/interaction.py): both engines at once -----
+    M("physics-swap-reflector-walls-R", "pipeline/trace/interaction.py",
+      "        r, f, absorbed = phys[PH_R_REFLECTOR], phys[PH_D_REFLECTOR], ABSORBED_REFLECTOR",
+      "        r, f, absorbed = phys[PH_R_WALLS], phys[PH_D_REFLECTOR], ABSORBED_REFLECTOR",
+      tuple(PHYSICS), "the reflector reflects with the walls' reflectivity (issue 11's kernel swap, now shared)"),
+    M("physics-max-reflections-minus-5", "pipeline/trace/interaction.py",
+      "    max_ref = int(phys[PH_MAXREF])", "    max_ref = int(phys[PH_MAXREF]) - 5", tuple(PHYSICS),
+      "five reflections fewer than max_reflections (issue 11: 45 instead of 50)"),
+    M("physics-limit-off-by-one", "pipeline/trace/interaction.py",
+      "    nref += 1\n    if nref > max_ref:\n        return LOST_AT_CAP, dx, dy, dz, region, nref - 1, nsens\n"
+      "    if r < 1.0",
+      "    nref += 1\n    if nref >= max_ref:\n        return LOST_AT_CAP, dx, dy, dz, region, nref - 1, nsens\n"
+      "    if r < 1.0", tuple(PHYSICS), "the reflection cap one reflection too early"),
+    M("physics-sensor-10pc-smaller", "pipeline/trace/interaction.py",
+      "        if (params[b + S_FACE] == s and params[b + S_U0] <= fu <= params[b + S_U1]\n"
+      "                and params[b + S_V0] <= fv <= params[b + S_V1]):",
+      "        du = 0.025 * (params[b + S_U1] - params[b + S_U0])\n"
+      "        dv = 0.025 * (params[b + S_V1] - params[b + S_V0])\n"
+      "        if (params[b + S_FACE] == s and params[b + S_U0] + du <= fu <= params[b + S_U1] - du\n"
+      "                and params[b + S_V0] + dv <= fv <= params[b + S_V1] - dv):",
+      tuple(PHYSICS), "every sensor 5 % narrower on each axis (about 10 % of its area)"),
+    M("physics-sensor-efficiency-ignored", "pipeline/trace/interaction.py",
+      "        if sensor_eff >= 1.0 or uniform(key, photon, draw) < sensor_eff:", "        if True:",
+      tuple(PHYSICS), "every photon on a sensor detected"),
+    M("physics-one-survival-draw", "pipeline/trace/interaction.py",
+      "    if r < 1.0 and uniform(key, photon, DRAW_SURVIVAL + nref) >= r:",
+      "    if r < 1.0 and uniform(key, photon, DRAW_SURVIVAL) >= r:", tuple(PHYSICS),
+      "the same survival draw for every reflection of a photon"),
+    M("physics-half-reflection", "pipeline/trace/interaction.py",
+      "    dn = 2.0 * (dx * nx + dy * ny + dz * nz)", "    dn = 1.9 * (dx * nx + dy * ny + dz * nz)",
+      tuple(PHYSICS), "reflection not specular (normal component 0.9 instead of -1)"),
+    M("physics-wall-normal-wrong-axis", "pipeline/trace/interaction.py",
+      "    if s == X0:\n        return 1.0, 0.0, 0.0", "    if s == X0:\n        return 0.0, 1.0, 0.0",
+      tuple(PHYSICS), "the wall x = 0 reflects as if it were y = 0"),
+    # ---- physics: the heightfield kernel's own geometry --------------------------------
+    M("kernel-sensor-looked-up-off", "pipeline/trace/kernel.py",
+      "                sensor, eff, refl = sensor_at(params, s, hx, hy, hz)",
+      "                sensor, eff, refl = sensor_at(params, s, hx + 0.3, hy + 0.3, hz + 0.3)",
+      tuple(PAIRED_FIRST), "the kernel looks for the sensor 0.3 mm beside the hit (a sensor about 10 % off)"),
     M("kernel-skip-block-search", "pipeline/trace/kernel.py",
       "                    if (max(za, zb) + T_SLACK >= bmin[bj, bi]",
       "                    if (max(za, zb) - 0.5 >= bmin[bj, bi]", tuple(PHYSICS),
@@ -102,39 +108,36 @@ MUTANTS = [
       "        cos_t = 1.0 - u\n", "        cos_t = np.sqrt(1.0 - u)\n", tuple(PHYSICS),
       "the isotropic source samples cos^2 uniformly (Lambertian)"),
     M("source-starts-on-the-window-sensor", "pipeline/trace/sources.py",
-      "        if not (window_sensor and u0 <= x <= u1 and v0 <= y <= v1):",
-      "        if True:", tuple(PHYSICS), "photons may start on a window sensor"),
-    # ---- physics: the mesh engine -----------------------------------------------------
-    M("mesh-sensor-10pc-smaller", "pipeline/trace/mesh.py",
-      "            if u0 <= fu <= u1 and v0 <= fv <= v1:",
-      "            if u0 + 0.025 * (u1 - u0) <= fu <= u1 - 0.025 * (u1 - u0) and "
-      "v0 + 0.025 * (v1 - v0) <= fv <= v1 - 0.025 * (v1 - v0):",
-      tuple(PAIRED_FIRST), "the mesh engine's sensor about 10 % smaller (issue 11)"),
-    M("mesh-max-reflections-45", "pipeline/trace/mesh.py",
-      "    max_ref = int(params[P_MAXREF])\n", "    max_ref = int(params[P_MAXREF]) - 5\n",
-      tuple(PAIRED_FIRST), "max_reflections 45 instead of 50 in the mesh engine (issue 11)"),
-    M("mesh-swap-reflector-walls-R", "pipeline/trace/mesh.py",
-      "        if s == REFLECTOR:\n            r = params[P_R_REFLECTOR]",
-      "        if s == REFLECTOR:\n            r = params[P_R_WALLS]", tuple(PHYSICS),
-      "the mesh engine reads the walls' reflectivity for the reflector"),
-    M("mesh-window-R-ignored", "pipeline/trace/mesh.py",
-      "            r = params[P_R_WINDOW]", "            r = 1.0", tuple(PHYSICS),
-      "the mesh engine's window never absorbs"),
-    M("mesh-sensor-efficiency-ignored", "pipeline/trace/mesh.py",
-      "                if sensor_eff < 1.0 and uniform(key, photon, DRAW_SENSOR) >= sensor_eff:",
-      "                if False:", tuple(PHYSICS), "the mesh engine detects every photon on the sensor"),
+      "        if not _on_window_sensor(params, x, y):", "        if True:", tuple(PHYSICS),
+      "photons may start on a window sensor"),
+    # ---- physics: the mesh engine's own geometry ---------------------------------------
+    M("mesh-sensor-looked-up-off", "pipeline/trace/mesh.py",
+      "            sensor, eff, refl = sensor_at(params, s, px, py, pz)",
+      "            sensor, eff, refl = sensor_at(params, s, px + 0.3, py + 0.3, pz + 0.3)",
+      tuple(PAIRED_FIRST), "the mesh engine looks for the sensor 0.3 mm beside the hit: its 6 mm "
+      "sensor about 10 % off (issue 11's smaller mesh sensor)"),
+    M("mesh-reflections-start-at-5", "pipeline/trace/mesh.py",
+      "            ist[q, I_NREF], n_seg, ist[q, I_NSENS])",
+      "            ist[q, I_NREF] + (5 if n_seg == 1 else 0), n_seg, ist[q, I_NSENS])",
+      tuple(PAIRED_FIRST), "the mesh engine counts five reflections too many: its cap 45 instead of 50 (issue 11)"),
+    M("mesh-normal-not-facing-the-ray", "pipeline/trace/mesh.py",
+      "            if nx_ * dx + ny_ * dy + nz_ * dz > 0.0:  # face the incoming ray\n"
+      "                nx_, ny_, nz_ = -nx_, -ny_, -nz_",
+      "            if False:\n                nx_, ny_, nz_ = -nx_, -ny_, -nz_", tuple(PAIRED_FIRST),
+      "the mesh engine keeps a triangle's normal whatever side the photon comes from"),
     M("mesh-relaunch-off-by-ten", "pipeline/trace/mesh.py",
       "RELAUNCH_MM = 1e-4", "RELAUNCH_MM = 1e-3", tuple(PHYSICS),
-      "relaunch 1 um off the surface instead of 0.1 um (left on purpose if it survives: "
-      "a 1 um shift is below what the tests can see)"),
+      "relaunch 1 um off the surface instead of 0.1 um"),
     M("scene-walls-window-swapped", "pipeline/trace/scene.py",
-      "r_reflector=refl.reflector, r_walls=refl.walls, r_window=refl.window,",
-      "r_reflector=refl.reflector, r_walls=refl.window, r_window=refl.walls,",
+      "            r_reflector=o.reflectivity.reflector, r_walls=o.reflectivity.walls,\n"
+      "            r_window=o.reflectivity.window,",
+      "            r_reflector=o.reflectivity.reflector, r_walls=o.reflectivity.window,\n"
+      "            r_window=o.reflectivity.walls,",
       tuple(PHYSICS), "the design's walls and window reflectivity swapped on the way to the tracers"),
-    M("scene-sensor-twice-as-large", "pipeline/trace/scene.py",
-      "rect=(cu - su / 2, cu + su / 2, cv - sv / 2, cv + sv / 2),",
-      "rect=(cu - su, cu + su, cv - sv, cv + sv),", tuple(PHYSICS),
-      "the sensor's size read as a half-width"),
+    M("scene-sensor-efficiency-and-reflectivity-swapped", "pipeline/trace/scene.py",
+      "SceneSensor(s.face, s.rect, s.efficiency, s.reflectivity)",
+      "SceneSensor(s.face, s.rect, s.reflectivity, s.efficiency)", tuple(PHYSICS),
+      "a sensor's PDE read as its reflectivity and the other way round"),
     # ---- the optimiser ----------------------------------------------------------------
     M("ga-restore-fresh-rng", "pipeline/ga/algorithm.py",
       "        bitgen.state = meta[\"rng\"]\n", "        pass\n", ("tests/test_resume_everything.py", *GA),
@@ -206,8 +209,9 @@ MUTANTS = [
     # ---- expected to survive: what no test here can see, left on purpose (docs/testing.md) ----
     M("kernel-slack-1e-6", "pipeline/trace/kernel.py", "T_SLACK = 1e-9", "T_SLACK = 1e-6", tuple(PHYSICS),
       "the kernel's grazing slack 1 nm instead of 1 pm"),
-    M("mesh-wall-top-slack-1mm", "pipeline/trace/mesh.py", "WALL_TOP_SLACK = 1e-6", "WALL_TOP_SLACK = 1.0",
-      tuple(PHYSICS), "the mesh engine counts a wall hit up to 1 mm above the wall top as inside the box"),
+    M("physics-wall-top-slack-1mm", "pipeline/trace/interaction.py", "WALL_TOP_SLACK = 1e-6",
+      "WALL_TOP_SLACK = 1.0", tuple(PHYSICS),
+      "a wall hit up to 1 mm above the wall top counts as inside the box"),
     M("geometry-chord-margin", "pipeline/geometry/stage.py", "CHORD_MARGIN = 0.8", "CHORD_MARGIN = 0.95",
       tuple(GEOMETRY), "the face mesh refined to 95 % of its chord tolerance instead of 80 %"),
     M("resources-node-estimate-tenfold-low", "pipeline/resources.py", "KERNEL_BYTES_PER_NODE = 120",
@@ -217,11 +221,11 @@ MUTANTS = [
 
 #: Compiled modules no other compiled module calls into: their own cache entries are all a
 #: mutant of them invalidates.
-NUMBA_LEAVES = {"kernel.py", "mesh.py"}
+NUMBA_LEAVES = {"kernel.py", "mesh.py"}   # interaction.py and sources.py are inlined into both
 
 #: The default run: the mutants issue 11 names, and one or two of every other area.
-QUICK = {"kernel-swap-reflector-walls-R", "source-isotropic-is-lambertian", "mesh-sensor-10pc-smaller",
-         "mesh-max-reflections-45", "mesh-swap-reflector-walls-R", "mesh-sensor-efficiency-ignored",
+QUICK = {"physics-swap-reflector-walls-R", "physics-max-reflections-minus-5", "source-isotropic-is-lambertian",
+         "mesh-sensor-looked-up-off", "mesh-reflections-start-at-5", "physics-sensor-efficiency-ignored",
          "scene-walls-window-swapped", "ga-restore-fresh-rng", "ga-sign-test-reversed", "geometry-thin-shell",
          "verify-min-wall-halved", "verdict-not-run-counts-as-pass", "check-one-sided",
          "check-tolerance-tripled", "check-optimizer-history-ignored", "cli-drops-broken-commands",

@@ -11,9 +11,8 @@ photons ended differently (outcome or reflection count), and how many of
 those were detected within 10 reflections by either engine.  These numbers
 are where `pipeline.tolerances.PAIRED` comes from (docs/testing.md).
 
-It reads each photon's outcome from the engines' per-photon arrays
-(`kernel._trace_many`, `mesh._advance`): internal functions, used here
-because the public results hold only counts.
+Each photon's fate, reflection count and segments come from the engines'
+`photon_fates` (`pipeline.trace.kernel`, `pipeline.trace.mesh`).
 """
 
 from __future__ import annotations
@@ -31,29 +30,15 @@ from helpers import antenna_scene, arapuca_scene, paraboloid, random_smooth  # n
 
 from pipeline.surface_io import Heightfield  # noqa: E402
 from pipeline.trace import kernel, mesh  # noqa: E402
-from pipeline.trace.grid import prepare  # noqa: E402
-from pipeline.trace.sources import sample_photons, stream_key  # noqa: E402
+from pipeline.trace.interaction import DETECTED  # noqa: E402
+from pipeline.trace.scene import SceneSensor  # noqa: E402
 from pipeline.trace.surface_mesh import heightfield_triangles  # noqa: E402
 
 
-def kernel_outcomes(scene, hf, n, seed):
-    out, nref, _ = kernel._trace_many(scene.params, *prepare(hf), np.uint64(stream_key(seed)), 0, n)
-    return out, nref.astype(np.int64)
-
-
-def mesh_outcomes(scene, ms, n, seed):
-    key, params = np.uint64(stream_key(seed)), scene.params
-    o, d = sample_photons(params, key, 0, n)
-    slot = np.arange(n, dtype=np.int64)
-    live = np.zeros(n, np.int64)
-    out = np.full(n, -1, np.int8)
-    nref = np.zeros(n, np.int64)
-    while slot.size:
-        t, prim = ms.intersect(o, d)
-        keep = np.empty(slot.size, np.bool_)
-        mesh._advance(params, key, 0, o, d, slot, live, t, prim, ms.normals, out, nref, keep)
-        o, d, slot, live = o[keep], d[keep], slot[keep], live[keep]
-    return out, nref
+def lossy(scene):
+    first = scene.sensors[0]
+    return scene.replace(sensors=(SceneSensor(first.face, first.rect, 0.6),), r_reflector=0.97,
+                         r_walls=0.9, r_window=0.8)
 
 
 def scenes():
@@ -64,9 +49,7 @@ def scenes():
                 yield f"{name} {source} {face}", arapuca_scene(source, face), hf
     for source in ("parallel", "isotropic"):
         yield f"paraboloid {source} window", antenna_scene(source), paraboloid(64)
-        lossy = arapuca_scene(source, "x0").replace(r_reflector=0.97, r_walls=0.9, r_window=0.8,
-                                                    sensor_efficiency=0.6)
-        yield f"lossy random {source} x0", lossy, random_smooth(5)
+        yield f"lossy random {source} x0", lossy(arapuca_scene(source, "x0")), random_smooth(5)
 
 
 def main(argv=None) -> None:
@@ -84,14 +67,15 @@ def main(argv=None) -> None:
         ms = mesh.MeshScene(*heightfield_triangles(hf))
         nets, differs, earlies, detected = [], [], [], []
         for seed in range(1, args.seeds + 1):
-            ok, rk = kernel_outcomes(scene, hf, n, seed)
-            om, rm = mesh_outcomes(scene, ms, n, seed)
+            ok, rk, _ = kernel.photon_fates(scene, hf, n, seed)
+            om, rm, _ = mesh.photon_fates(scene, ms, n, seed)
             differ = (ok != om) | (rk != rm)
-            early = differ & (((ok == 0) & (rk <= 10)) | ((om == 0) & (rm <= 10)))
-            nets.append(int((om == 0).sum()) - int((ok == 0).sum()))
+            dk, dm = ok >= DETECTED, om >= DETECTED
+            early = differ & ((dk & (rk <= 10)) | (dm & (rm <= 10)))
+            nets.append(int(dm.sum()) - int(dk.sum()))
             differs.append(int(differ.sum()))
             earlies.append(int(early.sum()))
-            detected.append(int((ok == 0).sum()))
+            detected.append(int(dk.sum()))
         ms.close()
         worst["net"] = max(worst["net"], max(abs(v) for v in nets))
         worst["differ"] = max(worst["differ"], max(differs))

@@ -3,8 +3,8 @@
 They share the photon stream (same seed, same photons, same survival and
 sensor draws) but no intersection code, so they are compared as pairs: what
 may differ is only what rounding changes (`pipeline.tolerances.PAIRED`):
-detections after few reflections within 4 photons, everything else within
-4 standard deviations of the photons a rounding difference can flip (40 of
+detections after few reflections within 2 photons, everything else within
+4 standard deviations of the photons a rounding difference can flip (13 of
 20,000), not 3 binomial standard errors (72 to 183 of 20,000 here).  The
 physics is shared (`pipeline.trace.interaction`); where the engines hand out
 each photon's fate (`photon_fates`), the fates are compared one by one.
@@ -34,7 +34,14 @@ SURFACES = {
 }
 #: Lossy optics, every surface different, so that a parameter read from the
 #: wrong surface (or ignored) by one engine shows.
-LOSSY = dict(r_reflector=0.97, r_walls=0.9, r_window=0.8, sensor_efficiency=0.6)
+LOSSY_SURFACES = dict(r_reflector=0.97, r_walls=0.9, r_window=0.8)
+
+
+def lossy(scene, sensor_efficiency=0.6, **surfaces):
+    """`scene` with lossy surfaces and a sensor that misses some of the photons reaching it."""
+    first, *rest = scene.sensors
+    sensor = SceneSensor(first.face, first.rect, sensor_efficiency, first.reflectivity)
+    return scene.replace(sensors=(sensor, *rest), **(LOSSY_SURFACES | surfaces))
 
 
 def _pair(scene, hf, n=N, seed=13):
@@ -89,14 +96,14 @@ def test_engines_agree_on_the_paraboloid(source):
 @pytest.mark.parametrize("face", ["x0", "window"])
 def test_engines_agree_with_lossy_optics(source, face):
     """Reflectivity per surface and the sensor's efficiency, in both engines, on the same draws."""
-    scene = arapuca_scene(source, face).replace(**LOSSY)
+    scene = lossy(arapuca_scene(source, face))
     a, b = _pair(scene, random_smooth(5))
     assert a.absorbed > 0.3 * N  # the losses are doing something
     assert_paired(a, b, scene)
 
 
 def test_engines_agree_on_the_paraboloid_with_a_lossy_sensor():
-    scene = antenna_scene("parallel").replace(sensor_efficiency=0.5, r_reflector=0.9)
+    scene = lossy(antenna_scene("parallel"), 0.5, r_reflector=0.9, r_walls=1.0, r_window=1.0)
     a, b = _pair(scene, paraboloid(64))
     assert (a.detected, a.absorbed) == (b.detected, b.absorbed)  # one reflection: every draw shared
     assert a.detected == pytest.approx(0.45 * N, rel=0.03)

@@ -6,6 +6,7 @@ Disk full, permission denied and out of memory are made real in a subprocess
 
 from __future__ import annotations
 
+import json
 import re
 import sys
 
@@ -70,18 +71,20 @@ def test_shape_on_a_full_disk(tmp_path):
 
 
 def test_optimize_on_a_full_disk_then_resume_is_bit_identical(tmp_path):
-    # 40 individuals of 225 genes: a 75 kB checkpoint, so a 150 kB disk fills at its second write
+    # a disk with room for one checkpoint and its temporary, but not for two: it fills
+    # when the second checkpoint is written next to the first
     path = tiny_design(tmp_path, generations=4, population=40, face="x0")
     path.write_text(path.read_text().replace("modes = 4", "modes = 8"))
     from pipeline.design import load_design
     from pipeline.ga.run import optimize
 
     optimize(load_design(path), tmp_path / "ref")
+    size = (tmp_path / "ref" / "checkpoint.npz").stat().st_size
     disk = tmp_path / "disk"
     disk.mkdir()
     out = disk / "out"
-    first = {"cmd": hm.pipeline_cmd("optimize", path, "--out", out, "--quiet"), "size": "150k",
-             "fsize": 60_000}
+    first = {"cmd": hm.pipeline_cmd("optimize", path, "--out", out, "--quiet"),
+             "size": f"{(3 * size // 2 + 16_384) // 1024}k", "fsize": size // 2}
     mechanism, [r] = hm.run_on_small_disk(disk, [first])
     assert r["rc"] == EXIT_MACHINE, r["stderr"]
     line = _one_line(r["stderr"])
@@ -159,16 +162,25 @@ def test_trace_memory_is_flat_or_refused():
             assert huge == resources.trace_bytes(engine, resources.photons_held(engine, 10**13))
 
 
-def test_photons_beyond_the_memory_limit_are_refused_up_front(tmp_path):
-    if not _holds_every_photon("kernel"):
-        pytest.skip("the kernel traces in batches: no photon count is too large for its memory")
+def test_photons_beyond_the_memory_limit_are_refused_or_traced_in_flat_memory(tmp_path):
+    """Under a 2 GB memory limit: 10^9 photons held at once are refused up front (one line);
+    an engine that traces in batches instead runs more photons than one batch holds."""
+    from pipeline.resources import photons_held
+
     design = write_design(tmp_path)
-    p = hm.run_with_memory_limit(2 * 10**9, "trace", design, "--flat", "10", "--photons", 10**9)
-    assert p.returncode == EXIT_MACHINE, p.stderr
-    line = _one_line(p.stderr)
-    assert "--photons" in line and "needs at least 14 GB" in line, line
-    have = float(re.search(r"this machine has ([0-9.]+) GB available", line)[1])
-    assert 0 < have <= 2.0  # the memory limit, not the machine's memory
+    if _holds_every_photon("kernel"):
+        p = hm.run_with_memory_limit(2 * 10**9, "trace", design, "--flat", "10", "--photons", 10**9)
+        assert p.returncode == EXIT_MACHINE, p.stderr
+        line = _one_line(p.stderr)
+        assert "--photons" in line and "needs at least 14 GB" in line, line
+        have = float(re.search(r"this machine has ([0-9.]+) GB available", line)[1])
+        assert 0 < have <= 2.0  # the memory limit, not the machine's memory
+        return
+    photons = photons_held("kernel", 10**12) + 100_000           # one batch and a bit more
+    p = hm.run_with_memory_limit(2 * 10**9, "trace", design, "--flat", "14.5", "--photons", photons,
+                                 "--json", timeout=300)
+    assert p.returncode == 0, p.stderr
+    assert json.loads(p.stdout)["photons"] == photons
 
 
 @pytest.mark.parametrize("args, needle, engine", [

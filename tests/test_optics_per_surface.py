@@ -19,7 +19,7 @@ import pytest
 from pipeline.surface_io import Heightfield
 from pipeline.trace.kernel import trace_heightfield
 from pipeline.trace.mesh import MeshScene, trace_mesh
-from pipeline.trace.scene import Scene
+from pipeline.trace.scene import Scene, SceneSensor
 from pipeline.trace.surface_mesh import heightfield_triangles
 
 from helpers import antenna_scene, paraboloid, write_design
@@ -28,6 +28,8 @@ N = 20_000
 R = 0.7
 #: Reflections on each surface kind among the first six (see the module doc).
 HITS = {"r_reflector": 3, "r_walls": 2, "r_window": 1}
+#: The fate of a photon absorbed on each surface kind.
+ABSORBED = {"r_reflector": "absorbed_reflector", "r_walls": "absorbed_walls", "r_window": "absorbed_window"}
 
 
 def mirror_45() -> Heightfield:
@@ -36,8 +38,14 @@ def mirror_45() -> Heightfield:
 
 def mirror_scene(**changes) -> Scene:
     # the sensor on y = 0: no photon moves along y, so none is ever detected
-    scene = Scene(10.0, 10.0, 15.0, "y0", (2.0, 4.0, 2.0, 4.0), "parallel", max_reflections=6)
+    scene = Scene(10.0, 10.0, 15.0, (SceneSensor("y0", (2.0, 4.0, 2.0, 4.0)),), "parallel", max_reflections=6)
     return scene.replace(**changes)
+
+
+def with_efficiency(scene: Scene, efficiency: float) -> Scene:
+    """`scene` with its (first) sensor's detection efficiency set."""
+    first, *rest = scene.sensors
+    return scene.replace(sensors=(SceneSensor(first.face, first.rect, efficiency, first.reflectivity), *rest))
 
 
 def trace(engine: str, scene: Scene, hf: Heightfield, n: int = N, seed: int = 4):
@@ -70,6 +78,9 @@ def test_each_reflectivity_acts_on_its_own_surface(engine, surface):
     assert abs(r.lost_limit / N - p) < 4 * sigma, (surface, r.lost_limit / N, p)
     assert r.lost_limit + r.absorbed == N
     # p for 3, 2 and 1 hits: 0.343, 0.49, 0.7, each 30+ sigma from the others
+    if r.fates is not None:  # and every absorbed photon was absorbed on that surface
+        assert {k: getattr(r.fates, v) for k, v in ABSORBED.items()} == {
+            k: (r.absorbed if k == surface else 0) for k in ABSORBED}
 
 
 @pytest.mark.parametrize("surface", sorted(HITS))
@@ -83,7 +94,7 @@ def test_the_engines_absorb_the_same_photons(surface):
 @pytest.mark.parametrize("engine", ENGINES)
 def test_max_reflections_is_the_last_reflection_allowed(engine):
     # the sensor on the wall x = 0 at the heights the photons reach: detected after exactly 1 reflection
-    scene = Scene(10.0, 10.0, 15.0, "x0", (0.0, 10.0, 2.5, 13.5), "parallel")
+    scene = Scene(10.0, 10.0, 15.0, (SceneSensor("x0", (0.0, 10.0, 2.5, 13.5)),), "parallel")
     hf = mirror_45()
     one = trace(engine, scene.replace(max_reflections=1), hf)
     assert one.detected == N and one.histogram[1] == N
@@ -95,10 +106,12 @@ def test_max_reflections_is_the_last_reflection_allowed(engine):
 def test_sensor_efficiency_scales_detection(engine):
     scene = antenna_scene("parallel")
     full = trace(engine, scene, paraboloid(64), 40_000, 2)
-    half = trace(engine, scene.replace(sensor_efficiency=0.5), paraboloid(64), 40_000, 2)
+    half = trace(engine, with_efficiency(scene, 0.5), paraboloid(64), 40_000, 2)
     p = 0.5 * full.efficiency
     assert abs(half.efficiency - p) < 4 * np.sqrt(p * (1 - p) / half.photons)
     assert half.absorbed == full.detected - half.detected  # perfect mirrors: the sensor absorbed them
+    if half.fates is not None:
+        assert half.fates.absorbed_sensors == half.absorbed
 
 
 def test_the_design_file_reaches_the_scene(tmp_path):

@@ -14,6 +14,7 @@ from pipeline.cli.main import main
 from pipeline.regression import adopt_reference
 from pipeline.regression_optimizer import adopt_optimizer
 from pipeline.surface_io import Heightfield, save_surface
+from pipeline.tolerances import PAIRED
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -184,7 +185,8 @@ def _edit(path: Path, **changes):
 def test_check_passes_on_its_references(committed, capsys):
     folder, expected = committed
     assert expected["efficiency"] > 0.02  # the reference really catches light
-    assert expected["tolerance_photons"] == 90 and expected["part"]["tolerance_photons"] == 20
+    assert expected["tolerance_photons"] == PAIRED.detected(100_000) == 29
+    assert expected["part"]["tolerance_photons"] == PAIRED.detected(5_000)
     code, out, err = _check(capsys, folder)
     assert code == 0, err
     lines = [line for line in out.splitlines() if line.startswith("tiny")]
@@ -300,7 +302,7 @@ def test_adopt_writes_references_that_then_pass(tmp_path, capsys):
     save_surface(surface, _tilted())
     assert main(["check", "--adopt", str(design), str(surface)]) == 0
     expected = json.loads((folder / "tiny" / "expected.json").read_text())
-    assert expected["photons"] == 200_000 and expected["tolerance_photons"] == 127
+    assert expected["photons"] == 200_000 and expected["tolerance_photons"] == PAIRED.detected(200_000)
     assert expected["part"]["photons"] == 100_000 and expected["made_by"]["numpy"]
     assert main(["check", "--adopt-optimizer", str(design)]) == 0
     assert (folder / "tiny" / "optimizer.json").is_file()

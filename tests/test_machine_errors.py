@@ -183,18 +183,14 @@ def test_photons_beyond_the_memory_limit_are_refused_or_traced_in_flat_memory(tm
     assert json.loads(p.stdout)["photons"] == photons
 
 
-@pytest.mark.parametrize("args, needle, engine", [
-    (["trace", "{design}", "--flat", "10", "--photons", str(10**13)], "--photons: tracing 10,000,000,000,000",
-     "kernel"),
-    (["trace", "{design}", "--flat", "10", "--engine", "mesh", "--photons", str(10**12)], "(mesh engine)", "mesh"),
+@pytest.mark.parametrize("args, needle", [
     (["optimize", "{design}", "--out", "{out}", "--set", "surface.nx=1024", "--set", "surface.ny=1024",
-      "--population", "100000"], "surface.nx, surface.ny: a 1024 x 1024 grid for 100000 individuals", None),
-    (["optimize", "{design}", "--out", "{out}", "--photons", str(10**12)], "ga.photons", None),
-    (["run", "{design}", "--out", "{out}", "--verify-photons", str(10**12)], "--verify-photons", "mesh"),
+      "--population", "100000"], "surface.nx, surface.ny: a 1024 x 1024 grid for 100000 individuals"),
+    (["optimize", "{design}", "--out", "{out}", "--photons", str(10**12)], "ga.photons"),
+    (["run", "{design}", "--out", "{out}", "--photons", str(10**12)], "ga.photons"),
 ])
-def test_sizes_that_cannot_fit_are_refused_up_front(tmp_path, capsys, args, needle, engine):
-    if engine and not _holds_every_photon(engine):
-        pytest.skip(f"the {engine} engine traces in batches: no photon count is too large for its memory")
+def test_sizes_that_cannot_fit_are_refused_up_front(tmp_path, capsys, args, needle):
+    # (photon counts of a trace are not among them: the engines trace in batches, in flat memory)
     design = write_design(tmp_path)
     out = tmp_path / "out"
     argv = [a.format(design=design, out=out) for a in args]

@@ -72,11 +72,12 @@ def main() -> None:
         slope("pipeline trace --surface, grid nodes", (500**2, 1500**2),
               lambda nodes: ("trace", design, "--surface", tmp / f"plane{round(nodes ** 0.5)}.npz",
                              "--photons", 1000, "--json"), "node", resources.KERNEL_BYTES_PER_NODE)
-        slope("pipeline optimize --generations 0, grid nodes (50 ind.)", (64**2, 256**2),
+        population = load_design(design).ga.population
+        slope(f"pipeline optimize --generations 0, grid nodes ({population} ind.)", (64**2, 256**2),
               lambda nodes: ("optimize", design, "--out", tmp / f"o{nodes}", "--quiet", "--generations", 0,
                              "--set", f"surface.nx={round(nodes ** 0.5)}",
                              "--set", f"surface.ny={round(nodes ** 0.5)}"),
-              "node", f"{resources.HEIGHT_BYTES} x 50 + {resources.KERNEL_BYTES_PER_NODE}")
+              "node", f"{resources.HEIGHT_BYTES} x {population} + {resources.KERNEL_BYTES_PER_NODE}")
         parallel = ROOT / "designs" / "arapuca-parallel.toml"
         for n in (64, 192):
             save_surface(tmp / f"ga{n}.npz", ga_like_surface(load_design(parallel), n, 7))

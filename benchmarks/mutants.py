@@ -1,7 +1,7 @@
 """Mutation testing: break the code on purpose, one plausible bug at a time, and run the tests.
 
-    python benchmarks/mutants.py                 # the quick set: issue 11's mutants, one per area (~4 min)
-    python benchmarks/mutants.py --all           # every mutant below (~10 min on 2 cores)
+    python benchmarks/mutants.py                 # the quick set: most of issue 11's mutants, one per area (~5 min)
+    python benchmarks/mutants.py --all           # every mutant below (~25 min on 2 cores)
     python benchmarks/mutants.py --only kernel-  # the mutants whose name starts so
     python benchmarks/mutants.py --list          # what each mutant does
     python benchmarks/mutants.py --markdown      # the results as the table of docs/testing.md
@@ -206,6 +206,10 @@ MUTANTS = [
     M("cli-memory-error-traceback", "pipeline/cli/main.py",
       "    except MemoryError:\n", "    except ZeroDivisionError:\n", tuple(MACHINE),
       "out of memory ends in a traceback"),
+    M("cli-disk-full-traceback", "pipeline/cli/main.py",
+      "    except OSError as exc:\n        if not is_machine_error(exc):",
+      "    except ZeroDivisionError as exc:\n        if not is_machine_error(exc):", tuple(MACHINE),
+      "a full disk (or permission denied) ends in a traceback and exit 1 (issue 11)"),
     # ---- expected to survive: what no test here can see, left on purpose (docs/testing.md) ----
     M("kernel-slack-1e-6", "pipeline/trace/kernel.py", "T_SLACK = 1e-9", "T_SLACK = 1e-6", tuple(PHYSICS),
       "the kernel's grazing slack 1 nm instead of 1 pm"),
@@ -223,13 +227,19 @@ MUTANTS = [
 #: mutant of them invalidates.
 NUMBA_LEAVES = {"kernel.py", "mesh.py"}   # interaction.py and sources.py are inlined into both
 
-#: The default run: the mutants issue 11 names, and one or two of every other area.
-QUICK = {"physics-swap-reflector-walls-R", "physics-max-reflections-minus-5", "source-isotropic-is-lambertian",
-         "mesh-sensor-looked-up-off", "mesh-reflections-start-at-5", "physics-sensor-efficiency-ignored",
-         "scene-walls-window-swapped", "ga-restore-fresh-rng", "ga-sign-test-reversed", "geometry-thin-shell",
+#: The default run: the mutants issue 11 names, and one of most other areas (a mutant of the shared
+#: physics recompiles both engines: ~40 s each here).
+QUICK = {"physics-swap-reflector-walls-R", "physics-max-reflections-minus-5", "mesh-sensor-looked-up-off",
+         "mesh-reflections-start-at-5", "ga-restore-fresh-rng", "ga-sign-test-reversed", "geometry-thin-shell",
          "verify-min-wall-halved", "verdict-not-run-counts-as-pass", "check-one-sided",
-         "check-tolerance-tripled", "check-optimizer-history-ignored", "cli-drops-broken-commands",
-         "cli-memory-error-traceback"}
+         "cli-drops-broken-commands", "cli-memory-error-traceback"}
+
+#: The bugs issue 11 names, as mutants: each must be killed (docs/testing.md says so).
+ISSUE11 = {"physics-swap-reflector-walls-R", "physics-max-reflections-minus-5", "mesh-reflections-start-at-5",
+           "mesh-sensor-looked-up-off", "physics-sensor-10pc-smaller", "physics-sensor-efficiency-ignored",
+           "ga-restore-fresh-rng", "check-one-sided", "check-tolerance-tripled",
+           "check-optimizer-history-ignored", "verdict-not-run-counts-as-pass", "cli-drops-broken-commands",
+           "cli-disk-full-traceback", "cli-memory-error-traceback"}
 
 
 def copy_tree(dest: Path) -> None:
@@ -297,7 +307,7 @@ def run_mutant(m: Mutant, tree: Path, timeout: float, every_test: bool = False) 
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--all", action="store_true", help="every mutant (about 10 minutes), not only the quick set")
+    ap.add_argument("--all", action="store_true", help="every mutant (about 25 minutes on 2 cores), not only the quick set")
     ap.add_argument("--only", default="", help="run the mutants whose name starts with this (any set)")
     ap.add_argument("--list", action="store_true", help="list the mutants and stop")
     ap.add_argument("--markdown", action="store_true", help="print the results as a markdown table")
@@ -324,11 +334,15 @@ def main(argv=None) -> int:
     print(f"kill rate: {killed} of {counted} mutants ({100 * killed / max(counted, 1):.0f} %)"
           + (f"; stale (update them): {', '.join(stale)}" if stale else "")
           + f"; {sum(r['seconds'] for _, r in results):.0f} s")
+    missed = [m.name for m, r in results if m.name in ISSUE11 and r["result"] != "killed"]
+    if missed:
+        print(f"issue 11's mutants not killed: {', '.join(missed)}")
     if args.markdown:
-        print("\n| mutant | what it breaks | result | killed by |\n|---|---|---|---|")
+        print("\n| mutant | issue 11 names it | what it breaks | result | killed by |\n|---|---|---|---|---|")
         for m, r in results:
-            print(f"| `{m.name}` | {m.why} | {r['result']} | {r['detail'] if r['result'] == 'killed' else '-'} |")
-    return 0 if not stale else 1
+            print(f"| `{m.name}` | {'yes' if m.name in ISSUE11 else ''} | {m.why} | {r['result']} | "
+                  f"{r['detail'] if r['result'] == 'killed' else '-'} |")
+    return 0 if not stale and not missed else 1
 
 
 if __name__ == "__main__":

@@ -8,7 +8,8 @@ setting, what it needs and what the machine has.
 
 The estimates are lower bounds measured on the real code (peak resident
 memory of the commands, `benchmarks/memory_use.py`): what the job needs at
-least, so a job that would fit is never refused.
+least, so a job that would fit is never refused.  The tracers trace long runs
+in batches, so a trace's photon count costs one batch (`photons_held`).
 """
 
 from __future__ import annotations
@@ -22,22 +23,22 @@ from pipeline.errors import ResourceError
 GB = 1e9
 
 #: Peak memory per photon a trace holds at once (bytes), measured as the slope
-#: of `pipeline trace`'s peak resident memory from 10^6 to 10^7 photons
-#: (kernel 14.3 B) and 10^6 to 4 x 10^6 (mesh engine 160 B).
+#: of `pipeline trace`'s peak resident memory within one batch (kernel 15-18 B,
+#: mesh engine 170-280 B); beyond a batch the memory stays flat.
 BYTES_PER_PHOTON = {"kernel": 14, "mesh": 160}
 #: Memory per grid node of a heightfield the kernel traces (z, its triangles'
 #: planes and bounds): `pipeline trace --surface` on 500^2 and 1500^2 grids, 120 B.
 KERNEL_BYTES_PER_NODE = 120
 #: The optimiser holds every individual's heights (8 B per node each) and
-#: traces the population at once: 127 B per node per individual measured
-#: (`pipeline optimize --generations 0`, 64^2 and 256^2 grids, 50 individuals);
+#: traces the population at once: 99-130 B per node per individual measured
+#: (`pipeline optimize --generations 0`, 64^2 and 256^2 grids);
 #: the bound below counts only the heights plus one traced individual.
 HEIGHT_BYTES = 8
 #: A population is traced at once on common photons: each individual's photons
 #: hold an outcome code, a reflection count and a segment count (int8, int16,
 #: int32: 7 B per photon per individual, `pipeline.trace.kernel.trace_population`).
 POPULATION_BYTES_PER_PHOTON = 7
-#: The geometry stage (`pipeline shape`): 2.8 kB per node of the input grid
+#: The geometry stage (`pipeline shape`): 2.5-3.6 kB per node of the input grid
 #: measured (64^2 and 192^2 GA-like surfaces); the bound counts 2 kB.
 GEOMETRY_BYTES_PER_NODE = 2_000
 

@@ -1,6 +1,7 @@
 """`pipeline verify DESIGN --mesh M [--photons N] [--seed S] [--out DIR] [--json]`.
 
-Re-traces the exported part (STL, 3MF, ... or STEP) with the mesh engine,
+Re-traces the exported part (STL, 3MF, ... or STEP) with the mesh engine
+(or Geant4, `--engine geant4`: the trap.gdml next to the part),
 compares it with the optimiser's claim (surface.json / geometry.json next to
 the mesh, or --claim), runs the printability checks and writes verify.json
 next to the mesh (or under --out).
@@ -27,6 +28,8 @@ def add_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--seed", type=int, metavar="S", help="re-trace seed (default: [verify] seed)")
     p.add_argument("--claim", metavar="JSON",
                    help="surface.json or geometry.json with the claim (default: the ones next to the mesh)")
+    p.add_argument("--engine", choices=("mesh", "geant4"), default="mesh",
+                   help="re-trace with the mesh engine (Embree, default) or Geant4 (needs the geant4 extra)")
     p.add_argument("--out", metavar="DIR", help="write verify.json here (default: next to the mesh)")
     p.add_argument("--skip", action="append", default=[], metavar="CHECK",
                    help="leave this check out on purpose (repeatable): " + ", ".join(CHECKS))
@@ -43,10 +46,14 @@ def run(args) -> int:
 
     skip = check_skips(args.skip, CHECKS)
     design = load_design(args.design)
-    photons = args.photons if args.photons is not None else design.verify.photons
-    with trace_progress(photons, f"{design.name} (verify, mesh)", BATCH) as progress:
+    if args.engine == "geant4":   # Geant4 traces in its worker processes: no progress bar
         doc = verify(design, args.mesh, args.photons, args.seed, claim=args.claim, out_dir=args.out,
-                     progress=progress, skip=skip)
+                     engine="geant4", skip=skip)
+    else:
+        photons = args.photons if args.photons is not None else design.verify.photons
+        with trace_progress(photons, f"{design.name} (verify, mesh)", BATCH) as progress:
+            doc = verify(design, args.mesh, args.photons, args.seed, claim=args.claim, out_dir=args.out,
+                         progress=progress, skip=skip)
     if args.json:
         print(json.dumps(doc))
     else:

@@ -107,7 +107,7 @@ def printability_checks(design, mesh, folder: Path, geometry: dict | None) -> di
 
 def verify(design, mesh_path, photons: int | None = None, seed: int | None = None, *,
            claim: str | Path | None = None, out_dir: str | Path | None = None,
-           write: bool = True, progress=None, skip=()) -> dict:
+           write: bool = True, engine: str = "mesh", progress=None, skip=()) -> dict:
     """Re-trace an exported part, check it is printable; return (and write) verify.json.
 
     Parameters
@@ -116,7 +116,8 @@ def verify(design, mesh_path, photons: int | None = None, seed: int | None = Non
     mesh_path : path
         reflector.stl (or .3mf, .obj, ...) or reflector.step, in the box frame.
     photons, seed : int, optional
-        Re-trace photons and seed (default: the design's ``[verify]``).
+        Re-trace photons and seed (default: the design's ``[verify]``:
+        ``photons``, or ``geant4_photons`` with ``engine="geant4"``).
     claim : path, optional
         surface.json or geometry.json holding the claim (default: the ones
         next to the mesh).
@@ -124,8 +125,11 @@ def verify(design, mesh_path, photons: int | None = None, seed: int | None = Non
         Where verify.json goes (default: next to the mesh).
     write : bool
         Write verify.json (atomically).
+    engine : str
+        "mesh" (Embree, default) or "geant4" (the trap.gdml next to the part
+        when it is that part's, else one written from it; docs/geant4.md).
     progress : callable, optional
-        Called with the photons re-traced so far, after each batch.
+        Called with the photons re-traced so far, after each batch (mesh engine).
     skip : iterable of str
         Checks (names in `CHECKS`) to leave out on purpose: they do not make
         the verdict incomplete (`pipeline.verdict`).
@@ -148,15 +152,25 @@ def verify(design, mesh_path, photons: int | None = None, seed: int | None = Non
 
     skip = check_skips(skip, CHECKS)
     v = design.verify
-    photons = v.photons if photons is None else int(photons)
+    if photons is None:
+        photons = v.geant4_photons if engine == "geant4" else v.photons
+    photons = int(photons)
     seed = v.seed if seed is None else int(seed)
     if photons < 1:
         raise InputError("command line", "--photons", f"must be >= 1, got {photons}")
     if seed < 0:
         raise InputError("command line", "--seed", f"must be >= 0, got {seed}")
     from pipeline.resources import check_trace
+    from pipeline.verify.retrace import ENGINES
 
-    check_trace("mesh", photons)
+    if engine not in ENGINES:
+        raise InputError("command line", "--engine", f"must be one of {', '.join(ENGINES)}, got {engine!r}")
+    if engine == "geant4":
+        from pipeline.geant4 import engine as geant4_engine, runtime
+
+        runtime.require()   # before any work: one line saying what to install
+        geant4_engine.require_modelled(design)
+    check_trace(engine, photons)
     path = Path(mesh_path)
     folder = path.parent
     timings = {}
@@ -177,11 +191,13 @@ def verify(design, mesh_path, photons: int | None = None, seed: int | None = Non
     t0 = time.perf_counter()
     from pipeline.verify.retrace import retrace
 
-    result = retrace(design, mesh, photons, seed, progress=progress)
+    result = retrace(design, mesh, photons, seed, engine, path, progress=progress)
     timings["retrace_s"] = time.perf_counter() - t0
     checks = with_states(efficiency_checks(result, claims, v) | checks, skip)
 
     doc = verify_document(design, path, fmt, mesh, result, claims, checks, timings)
+    if engine == "geant4":
+        doc["gdml"] = {"file": result.extra.get("gdml"), "source": result.extra.get("gdml_source")}
     if write:
         target = Path(out_dir) if out_dir is not None else folder
         write_json(target / "verify.json", doc)

@@ -25,7 +25,9 @@ GB = 1e9
 #: Peak memory per photon a trace holds at once (bytes), measured as the slope
 #: of `pipeline trace`'s peak resident memory within one batch (kernel 15-18 B,
 #: mesh engine 170-280 B); beyond a batch the memory stays flat.
-BYTES_PER_PHOTON = {"kernel": 14, "mesh": 160}
+BYTES_PER_PHOTON = {"kernel": 14, "mesh": 160, "geant4": 72}
+#: (Geant4 is not batched and not measured: its bound is the start photons it
+#: writes for its workers, origins, directions and polarisations, 9 float64 each.)
 #: Memory per grid node of a heightfield the kernel traces (z, its triangles'
 #: planes and bounds): `pipeline trace --surface` on 500^2 and 1500^2 grids, 120 B.
 KERNEL_BYTES_PER_NODE = 120
@@ -99,8 +101,10 @@ def photons_held(engine: str, photons: int) -> int:
     when the engine traces long runs in batches (a module-level ``BATCH``)."""
     import importlib
 
+    if engine not in ("kernel", "mesh"):   # Geant4's workers get all their photons at once
+        return int(photons)
     try:
-        module = importlib.import_module(f"pipeline.trace.{'kernel' if engine == 'kernel' else 'mesh'}")
+        module = importlib.import_module(f"pipeline.trace.{engine}")
     except ImportError:
         return int(photons)
     batch = getattr(module, "BATCH", None)

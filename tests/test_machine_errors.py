@@ -15,6 +15,7 @@ import pytest
 
 import helpers_machine as hm
 from pipeline.cli.main import main
+from pipeline.errors import ResourceError
 from pipeline.surface_io import Heightfield, save_surface
 
 from ga_helpers import tiny_design
@@ -154,12 +155,17 @@ def _holds_every_photon(engine: str) -> bool:
 def test_trace_memory_is_flat_or_refused():
     from pipeline import resources
 
-    for engine in ("kernel", "mesh"):
+    for engine in ("kernel", "mesh", "geant4"):
         small, huge = resources.trace_bytes(engine, 10**6), resources.trace_bytes(engine, 10**13)
         if _holds_every_photon(engine):
             assert huge == pytest.approx(small * 10**7)
         else:  # batches: one batch's memory whatever the count
             assert huge == resources.trace_bytes(engine, resources.photons_held(engine, 10**13))
+
+    # Geant4's workers get every photon at once (not a kernel's or a mesh engine's batch)
+    assert _holds_every_photon("geant4")
+    with pytest.raises(ResourceError, match="geant4 engine"):
+        resources.check_trace("geant4", 10**13)
 
 
 def test_photons_beyond_the_memory_limit_are_refused_or_traced_in_flat_memory(tmp_path):

@@ -28,9 +28,9 @@ class RecordingEvaluator(LocalEvaluator):
         super().__init__(*args, **kwargs)
         self.calls = []
 
-    def samples(self, zs, seed, photons=None):
+    def samples(self, zs, seed, *args, **kwargs):   # (photons, guides: whatever the optimiser passes on)
         self.calls.append((int(seed), int(np.shape(zs)[0])))
-        return super().samples(zs, seed, photons)
+        return super().samples(zs, seed, *args, **kwargs)
 
 
 def test_every_ga_generation_draws_new_photons_for_all_its_individuals(tmp_path):

@@ -176,3 +176,22 @@ def test_engines_give_the_same_fate_to_each_photon(feature):
     differ = np.flatnonzero(a[0] != b[0])
     assert differ.size <= 2, f"photons {differ[:10]}: kernel {a[0][differ[:10]]}, mesh {b[0][differ[:10]]}"
     assert np.count_nonzero(a[2] != b[2]) <= 2   # and the same number of segments
+
+
+def test_the_mesh_engine_does_not_depend_on_the_triangles_winding():
+    # A part's triangles may come wound either way (an STL from another tool, a
+    # closed part's faces wound outward): a surface reflects the same whichever
+    # way its normals point.  Same photons, so every photon's fate, reflections
+    # and segments must be identical; with a diffuse reflector, so the normal's
+    # side matters to more than the specular formula (invariant to its sign).
+    scene = arapuca_scene("isotropic").replace(**FEATURES["diffuse reflector, walls and window"])
+    vertices, faces = heightfield_triangles(random_smooth(3))
+    fates = []
+    for wound in (faces, faces[:, ::-1].copy()):
+        ms = MeshScene(vertices, wound)
+        try:
+            fates.append(mesh.photon_fates(scene, ms, 5_000, 5))
+        finally:
+            ms.close()
+    for a, b in zip(*fates):
+        np.testing.assert_array_equal(a, b)

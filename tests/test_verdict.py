@@ -88,7 +88,8 @@ def test_verify_with_its_claims_runs_every_check(bare_part, capsys):
     rc, out, err = _verify(capsys, design, "--mesh", made / "reflector.stl", "--json")
     assert rc == 0, err
     doc = json.loads(out)
-    assert tuple(doc["checks"]) == CHECKS     # the names --skip takes are the checks verify makes
+    # the names --skip takes are the checks verify makes (tolerance: only for a [tolerance] threshold)
+    assert tuple(doc["checks"]) == tuple(c for c in CHECKS if c != "tolerance")
     assert {c["status"] for c in doc["checks"].values()} == {PASS}
     assert doc["verdict"] == PASS and doc["not_run"] == doc["skipped"] == doc["failures"] == []
 
@@ -110,3 +111,18 @@ def test_verify_unknown_skip_is_exit_2_nothing_written(bare_part, capsys, tmp_pa
     rc, _, err = _verify(capsys, design, "--mesh", made / "reflector.stl", "--out", tmp_path, "--skip", "colour")
     assert rc == 2 and "unknown check 'colour'" in err and len(err.strip().splitlines()) == 1
     assert not (tmp_path / "verify.json").exists()
+
+
+def test_a_tolerance_threshold_not_run_is_incomplete_unless_skipped(bare_part, capsys, tmp_path):
+    # issue 12's check under the same rule: a threshold whose analysis is off did not run
+    design, made, _ = bare_part
+    off = tmp_path / "off.toml"
+    off.write_text(design.read_text() + "\n[tolerance]\nphotons = 0\nmin_efficiency = 0.5\n")
+    rc, out, err = _verify(capsys, off, "--mesh", made / "reflector.stl", "--out", tmp_path, "--json")
+    doc = json.loads(out)
+    assert rc == 1 and doc["verdict"] == INCOMPLETE and doc["not_run"] == ["tolerance"], err
+    rc, out, err = _verify(capsys, off, "--mesh", made / "reflector.stl", "--out", tmp_path, "--json",
+                           "--skip", "tolerance")
+    doc = json.loads(out)
+    assert rc == 0 and doc["verdict"] == PASS and doc["skipped"] == ["tolerance"], err
+    assert doc["checks"]["tolerance"]["status"] == SKIPPED

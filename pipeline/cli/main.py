@@ -29,6 +29,8 @@ COMMANDS = {
     "optimize": ("pipeline.cli.optimize", "optimise the reflector heightfield (GA or CMA-ES)"),
     "shape": ("pipeline.cli.shape", "smooth a surface, export the part (STL, 3MF, STEP)"),
     "verify": ("pipeline.cli.verify", "re-trace an exported part, check it is printable"),
+    "tolerance": ("pipeline.cli.tolerance", "efficiency of an exported part as printed and mounted: "
+                  "offsets, tilts, warp, layers, finish"),
     "report": ("pipeline.cli.report", "rebuild report.md and its figures from a run folder"),
     "check": ("pipeline.cli.check", "regression checks of the committed designs"),
 }

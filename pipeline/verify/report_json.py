@@ -10,7 +10,7 @@ from pipeline.verify.claims import z_score
 
 #: Every check verify makes, in the order verify.json lists them (`--skip` takes these names).
 CHECKS = ("efficiency", "engines_agree", "watertight", "volume", "one_body", "genus", "min_wall",
-          "inside_box", "covers_window", "holes", "overhang", "printer_volume")
+          "inside_box", "covers_window", "holes", "overhang", "printer_volume", "tolerance")
 #: verify.json's `engine`, by TraceResult.engine.
 ENGINE_NAMES = {"mesh": "mesh (Embree)", "geant4": "geant4"}
 
@@ -171,6 +171,10 @@ def summary(doc: dict) -> str:
                      f"({doc['claimed_photons']} photons, {doc['claim_source']});  z = {doc['z']:+.2f}")
     else:
         lines.append("  claimed     - (no surface.json / geometry.json next to the mesh)")
+    if doc.get("tolerance"):   # issue 12: the part as printed and mounted
+        from pipeline.tolerance.analysis import headline
+
+        lines.append("  tolerance   " + headline(doc["tolerance"]))
     for name, ch in doc["checks"].items():
         state = STATE_LABELS[rule.state_of(ch)]
         what = ch.get("skipped") or f"{_fmt(ch['value'])} {ch['unit']} (limit {_fmt(ch['limit'])})"

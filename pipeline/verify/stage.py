@@ -24,7 +24,7 @@ from pipeline.atomic import write_json
 from pipeline.errors import InputError
 from pipeline.verify import printability as pr
 from pipeline.verify.claims import find_claims
-from pipeline.verify.report_json import efficiency_checks, verify_document
+from pipeline.verify.report_json import CHECKS, efficiency_checks, verify_document, with_states
 
 log = logging.getLogger(__name__)
 
@@ -109,7 +109,7 @@ def printability_checks(design, mesh, folder: Path, geometry: dict | None) -> di
 
 def verify(design, mesh_path, photons: int | None = None, seed: int | None = None, *,
            claim: str | Path | None = None, out_dir: str | Path | None = None,
-           write: bool = True, engine: str = "mesh", progress=None) -> dict:
+           write: bool = True, engine: str = "mesh", progress=None, skip=()) -> dict:
     """Re-trace an exported part, check it is printable; return (and write) verify.json.
 
     Parameters
@@ -132,19 +132,27 @@ def verify(design, mesh_path, photons: int | None = None, seed: int | None = Non
         when it is that part's, else one written from it; docs/geant4.md).
     progress : callable, optional
         Called with the photons re-traced so far, after each batch (mesh engine).
+    skip : iterable of str
+        Checks (names in `CHECKS`) to leave out on purpose: they do not make
+        the verdict incomplete (`pipeline.verdict`).
 
     Returns
     -------
     dict
         The verify.json document: ``efficiency``, ``stderr``, ``photons``,
         ``claimed_efficiency``, ``claimed_stderr``, ``z``, ``checks`` (each with
-        ``value``, ``limit``, ``pass``), ``failures`` and ``pass``.
+        ``value``, ``limit``, ``pass``, ``status``), ``verdict`` ("pass", "fail"
+        or "incomplete"), ``failures``, ``not_run``, ``skipped`` and ``pass``
+        (true only for the verdict "pass").
 
     Raises
     ------
     InputError
         Unreadable part or claim, bad photons/seed.
     """
+    from pipeline.verdict import check_skips
+
+    skip = check_skips(skip, CHECKS)
     v = design.verify
     if photons is None:
         photons = v.geant4_photons if engine == "geant4" else v.photons
@@ -154,6 +162,7 @@ def verify(design, mesh_path, photons: int | None = None, seed: int | None = Non
         raise InputError("command line", "--photons", f"must be >= 1, got {photons}")
     if seed < 0:
         raise InputError("command line", "--seed", f"must be >= 0, got {seed}")
+    from pipeline.resources import check_trace
     from pipeline.verify.retrace import ENGINES
 
     if engine not in ENGINES:
@@ -163,6 +172,7 @@ def verify(design, mesh_path, photons: int | None = None, seed: int | None = Non
 
         runtime.require()   # before any work: one line saying what to install
         geant4_engine.require_modelled(design)
+    check_trace(engine, photons)
     path = Path(mesh_path)
     folder = path.parent
     timings = {}
@@ -185,24 +195,20 @@ def verify(design, mesh_path, photons: int | None = None, seed: int | None = Non
 
     result = retrace(design, mesh, photons, seed, engine, path, progress=progress)
     timings["retrace_s"] = time.perf_counter() - t0
-    checks = efficiency_checks(result, claims, v) | checks
-
     t0 = time.perf_counter()
     from pipeline.tolerance.stage import verify_tolerance
 
     tolerance_doc, tolerance_check = verify_tolerance(design, mesh, path, fmt, claims["geometry"])
     if tolerance_check is not None:
+        # issue 12's check joins the others before the verdict: a threshold whose analysis
+        # did not run is "not run" (verdict incomplete), and `--skip tolerance` leaves it out
         checks["tolerance"] = tolerance_check
     timings["tolerance_s"] = time.perf_counter() - t0
+    checks = with_states(efficiency_checks(result, claims, v) | checks, skip)
 
     doc = verify_document(design, path, fmt, mesh, result, claims, checks, timings)
     if tolerance_doc is not None:
         doc["tolerance"] = tolerance_doc
-    if tolerance_check is not None and tolerance_check["pass"] is None:
-        # issue 12: a tolerance check the design asks for that did not run is no PASS
-        # (the one verdict rule of issue 11: every check that applies ran and passed)
-        doc["pass"] = False
-        doc["not_run"] = sorted(set(doc.get("not_run", [])) | {"tolerance"})
     if engine == "geant4":
         doc["gdml"] = {"file": result.extra.get("gdml"), "source": result.extra.get("gdml_source")}
     if write:

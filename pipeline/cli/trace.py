@@ -53,6 +53,9 @@ def run(args) -> int:
 
         runtime.require()
         geant4_engine.require_modelled(design)
+    from pipeline import resources
+
+    resources.check_trace(engine, args.photons, resources.surface_nodes(args.surface) if args.surface else 0)
 
     from pipeline.trace.scene import Scene
 

@@ -24,7 +24,7 @@ REPORT = "report.md"
 
 @dataclass(frozen=True)
 class ReportSettings:
-    """How much tracing the report does (defaults: a few seconds at paper scale).
+    """How much tracing the report does (defaults: a few seconds for a 64 x 64 committed design).
 
     repeats, repeat_photons : the efficiency histogram: `repeats` traces of
         the same surface, `repeat_photons` each (None: the design's
@@ -199,7 +199,10 @@ def render(design, run: RunFiles, made: dict, stats: dict, notes: list) -> str:
                      f"rms {_fmt(sm.get('departure_rms_mm'), 3)} mm |")
     v = run.verify
     if v:
-        verdict = "PASS" if v.get("pass") else "FAIL: " + ", ".join(v.get("failures", []))
+        from pipeline.verdict import describe, summarise
+
+        # verify.json of before the one verdict rule has no "verdict": derive it from its checks
+        verdict = describe(v if "verdict" in v else summarise(v.get("checks", {})))
         L.append(f"| exported part, mesh engine (verify.json) | {_fmt(v.get('efficiency'))} +- "
                  f"{_fmt(v.get('stderr'), 2)} ({v.get('photons')} photons), z = {_fmt(v.get('z'), 3)} |")
         L.append(f"| verification | {verdict} |")
@@ -223,9 +226,12 @@ def render(design, run: RunFiles, made: dict, stats: dict, notes: list) -> str:
                  f"{pct(f['absorbed']['sensors'])}, guide {pct(f['absorbed']['guide'])}; lost at the cap "
                  f"{pct(f['lost_at_cap'])} |")
     if v and v.get("checks"):
+        from pipeline.verdict import state_of
+
         L += ["", "## Verification checks", "", "| check | value | limit | result |", "|---|---|---|---|"]
         for name, ch in v["checks"].items():
-            res = {True: "pass", False: "**FAIL**", None: "skipped"}[ch.get("pass")]
+            res = {"pass": "pass", "fail": "**FAIL**", "not run": "**not run**",
+                   "skipped": "skipped on request"}[state_of(ch)]
             L.append(f"| {name} | {_fmt(ch.get('value'))} {ch.get('unit', '')} | {_fmt(ch.get('limit'))} | {res} |")
     if run.tolerance:
         L += tolerance_section(run.tolerance)

@@ -92,10 +92,11 @@ class GASettings:
     planes: float = setting(0.0, in_range(0.0, 1.0), "fraction of the initial population that are flat "
                             "planes at heights spread evenly from the lowest allowed (the sensor "
                             "uncovered) to the box height, in place of the flattest sections")
-    elites: int = setting(2, at_least(0), "best individuals copied unchanged (and re-evaluated)")
+    elites: int = setting(2, at_least(0), "best individuals copied unchanged (and re-evaluated; ours, not the paper's)")
     elite_pool: bool = setting(True, None, "elites keep their fitness samples: re-evaluated every "
                                "generation on its photons and pooled, so the estimate sharpens "
-                               "(false: re-ranked on one generation's photons, the paper)")
+                               "(false: re-ranked on one generation's photons like any child; the "
+                               "paper names no elites: both are ours)")
     displace_alpha: float = setting(0.05, in_range(0.0, 1.0, open_lo=True),
                                     "with elite_pool: a child displaces the weakest elite only when "
                                     "the one-sided sign test over the M paired batches gives p < alpha")

@@ -45,6 +45,13 @@ def optimised(d):
     return load_surface(DESIGNS / d.name / "surface.npz", d.box.width, d.box.depth, d.box.height)
 
 
+def focused_paraboloid(d, f=45.0):
+    """z = f - r^2 / (4 f) over the window sensor: every photon detected after one reflection."""
+    cx, cy = d.sensor.center
+    return Heightfield.from_function(d.box.width, d.box.depth, 64, 64,
+                                     lambda X, Y: f - ((X - cx) ** 2 + (Y - cy) ** 2) / (4 * f))
+
+
 def flat(d, z):
     return Heightfield.flat(d.box.width, d.box.depth, z, 9, 9)
 
@@ -109,13 +116,15 @@ def _antenna_with(**optics):
 def test_geant4_reflectivity_and_sensor_efficiency_as_defined():
     # the paraboloid brings ~all photons to the sensor after one reflection, so
     # efficiency = p1 * R (reflector) and p1 * e (sensor): Geant4's own draws
+    # (a paraboloid of its own: the committed antenna reference is a multi-bounce surface)
     d0 = design("antenna")
-    base = engine.trace_geant4(d0, optimised(d0), 10_000, SEED, workers=cpu_workers())
+    base = engine.trace_geant4(d0, focused_paraboloid(d0), 10_000, SEED, workers=cpu_workers())
+    assert base.histogram[1] > 0.9 * 10_000
     one = base.histogram[1] / 10_000
     for changes, expected, n in (({"reflectivity": {"reflector": 0.9}}, 0.9, 10_000),
                                  ({"sensor": {"efficiency": 0.5}}, 0.5, 30_000)):
         d = _antenna_with(**changes)
-        g = engine.trace_geant4(d, optimised(d), n, SEED, workers=cpu_workers())
+        g = engine.trace_geant4(d, focused_paraboloid(d), n, SEED, workers=cpu_workers())
         p = expected * one
         se = np.sqrt(p * (1 - p) / n)
         assert abs(g.efficiency - p) <= 3 * se + base.histogram[2:].sum() / 10_000

@@ -238,3 +238,22 @@ def test_the_final_race_holds_the_plane_at_each_wall_sensors_top_edge():
     z = opt.heights(genes)
     assert np.allclose(z[0], 12.3) and np.allclose(z[1], 10.5, atol=0.01)    # planes (the skirt softened)
     assert np.all(opt.limits.violation(z) == 0)
+
+
+@pytest.mark.parametrize("kind", ["parallel", "isotropic"])
+def test_diffuse_light_searches_wide_and_directed_light_restarts_small(tmp_path, kind):
+    # diffuse light has broad optima and heavy noise: every search run is wide and the
+    # refine starts larger; a parallel beam's resonances want small-step restarts
+    from pipeline.ga.portfolio import DIFFUSE_REFINE_STEP, REFINE_STEP
+
+    design = load_design(tiny_design(tmp_path, kind=kind, face="x0", evaluations=600, photons=400))
+    log = optimize(design, tmp_path / "out").summary["made_by"]["log"]
+    runs = [e["run"] for e in log if e.get("phase") == "search"]
+    assert runs
+    if kind == "isotropic":
+        assert all(r.startswith("wide") for r in runs)
+    else:
+        assert any(r.startswith("from ") for r in runs)
+    from pipeline.ga.portfolio import Portfolio
+    opt = Portfolio(design, *_grid(design), np.random.default_rng(1))
+    assert opt.refine_step == (DIFFUSE_REFINE_STEP if kind == "isotropic" else REFINE_STEP)

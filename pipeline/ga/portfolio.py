@@ -14,7 +14,8 @@ measured on the generated zoo (benchmarks/design_zoo.py, docs/results.md).
    restarted from the best distinct screened surfaces in turn (every fourth
    run from the best so far with a wider step and twice the population,
    IPOP style), each run with its own photon count that doubles, up to
-   `photons`, whenever the population's spread falls to the binomial noise.
+   `photons`, whenever the population's spread falls to the binomial noise;
+   for diffuse light (no narrow resonances) every run is a wide one.
    A run ends when its step is below 0.05 % of the box height or it stalls.
 4. **Race.**  The mean of every finished run and its best individual race
    on fresh photons (`race.py`); the winner is refined.
@@ -70,6 +71,13 @@ REFINE_SHARE = 0.40
 #: about 1.2 mm RMS, 36 genes by more; `surface_rms` converts.)
 START_STEP = 0.003
 WIDE_STEP = 0.15
+#: Diffuse light (isotropic, Lambertian, a guide's emission): averaged over directions its
+#: efficiency has no narrow resonances, its optimum is broad, and at the default photons
+#: the noise hides what a step of START_STEP or REFINE_STEP changes.  So every search run
+#: is a wide run (large steps, IPOP populations) and the refine starts at this step.
+#: Measured on the zoo: beside pycma and NGOpt on a generic chromosome with large steps,
+#: small-step restarts ended 3-6 % below them on 7 of 16 diffuse designs (results.md).
+DIFFUSE_REFINE_STEP = 0.02
 #: After the screen, the best plane's height is scanned: this many heights from the
 #: floor to the top (and each wall sensor's top edge), then as many again within one
 #: step of the best, on `PLANE_PHOTONS` x `photons` common photons: for isotropic light
@@ -195,7 +203,8 @@ class Portfolio:
         self.race_labels: list[str] = []
         self.race_leader = -1
         self.refine_start = np.zeros(G)      # the next refine run's start and step
-        self.refine_step = REFINE_STEP
+        self.diffuse = design.source.kind != "parallel"       # no narrow resonances
+        self.refine_step = self._refine_step()
         self.refine_first = 0                # first refine candidate in cand_genes
         self.log: list[dict] = []            # one entry per finished run or race
         self.es: CMASearch | None = None
@@ -373,6 +382,9 @@ class Portfolio:
                 chosen.append(int(i))
         return chosen
 
+    def _refine_step(self) -> float:
+        return DIFFUSE_REFINE_STEP if self.diffuse else REFINE_STEP
+
     def _start_run(self) -> None:
         """The next search or refine run: its CMA-ES and bookkeeping."""
         H = self.height
@@ -386,10 +398,10 @@ class Portfolio:
             self.refine_runs += 1
             label = f"refine {self.refine_runs}"
         else:
-            wide = self.runs % WIDE_EVERY == WIDE_EVERY - 1 or not self.starts
+            wide = self.diffuse or self.runs % WIDE_EVERY == WIDE_EVERY - 1 or not self.starts
             if wide:
                 start = self._to_coarse(self.best_genes)
-                k = self.runs // WIDE_EVERY                    # wide runs so far
+                k = self.runs if self.diffuse else self.runs // WIDE_EVERY     # wide runs so far
                 pop = 2 * (4 + int(3 * np.log(self.coarse.size))) * (1 + k // 2)
                 step = WIDE_STEP if k % 2 == 0 else WIDE_STEP / 3    # far, then nearer
                 sigma = step * H / self._coarse_rms
@@ -578,7 +590,7 @@ class Portfolio:
             self.race_genes = self.cand_genes.copy()
             self.race_labels = list(self.cand_labels)
             self.race_leader = lead
-            self.refine_start, self.refine_step = self.cand_genes[lead].copy(), REFINE_STEP
+            self.refine_start, self.refine_step = self.cand_genes[lead].copy(), self._refine_step()
             self.refine_first = len(self.cand_genes)
             self.phase = "refine"
             if self.evaluations >= self._phase_end(SEARCH_SHARE + REFINE_SHARE):

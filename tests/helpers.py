@@ -89,3 +89,26 @@ def write_design(tmp_path, text: str = MINIMAL_DESIGN, name: str = "design.toml"
     path = tmp_path / name
     path.write_text(text)
     return path
+
+
+#: A 30 x 24 x 10 mm cell, a 3 mm SiPM on the wall x = 0, a parallel beam: the small
+#: design the CLI, run/check and machine-error tests take end to end. Tests append the
+#: sections they need (`small_cell(name) + "[geometry]..."`).
+SMALL_CELL = """\
+name = "{name}"
+[box]
+width = 30.0
+depth = 24.0
+height = 10.0
+[sensor]
+face = "x0"
+center = [12.0, 4.0]
+size = [3.0, 3.0]
+[source]
+kind = "parallel"
+"""
+
+
+def small_cell(name: str) -> str:
+    """SMALL_CELL named `name` (a design file's text)."""
+    return SMALL_CELL.format(name=name)

@@ -19,23 +19,12 @@ from pipeline.errors import ResourceError
 from pipeline.surface_io import Heightfield, save_surface
 
 from ga_helpers import tiny_design
-from helpers import write_design
+from helpers import small_cell, write_design
 from run_state import assert_same_state, run_state
 
 EXIT_MACHINE = 3
 
-SHAPE_DESIGN = """\
-name = "shape-small"
-[box]
-width = 30.0
-depth = 24.0
-height = 10.0
-[sensor]
-face = "x0"
-center = [12.0, 4.0]
-size = [3.0, 3.0]
-[source]
-kind = "parallel"
+SHAPE_DESIGN = small_cell("shape-small") + """\
 [geometry]
 efficiency_photons = 0
 """

@@ -26,6 +26,7 @@ from pipeline.ga.run import optimize
 
 from ga_helpers import tiny_design
 from run_state import assert_same_state, run_state
+from helpers import small_cell
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -93,18 +94,7 @@ def test_resume_after_sigkill_reproduces_everything(tmp_path):
     assert_same_state(run_state(tmp_path / "ref"), run_state(out))
 
 
-RUN_DESIGN = """\
-name = "tiny-run"
-[box]
-width = 30.0
-depth = 24.0
-height = 10.0
-[sensor]
-face = "x0"
-center = [12.0, 4.0]
-size = [3.0, 3.0]
-[source]
-kind = "parallel"
+RUN_DESIGN = small_cell("tiny-run") + """\
 [optics]
 max_reflections = 20
 [surface]

@@ -15,25 +15,11 @@ from pipeline.regression import adopt_reference
 from pipeline.regression_optimizer import adopt_optimizer
 from pipeline.surface_io import Heightfield, save_surface
 from pipeline.tolerances import PAIRED
+from helpers import small_cell
 
 ROOT = Path(__file__).resolve().parents[1]
 
-TINY = """\
-name = "tiny"
-
-[box]
-width = 30.0
-depth = 24.0
-height = 10.0
-
-[sensor]
-face = "x0"
-center = [12.0, 4.0]
-size = [3.0, 3.0]
-
-[source]
-kind = "parallel"
-
+TINY = small_cell("tiny") + """\
 [optics]
 max_reflections = 20
 

@@ -11,23 +11,9 @@ import pytest
 
 from pipeline.cli.main import main
 from pipeline.surface_io import Heightfield, save_surface
+from helpers import small_cell
 
-DESIGN = """\
-name = "shape-cli"
-
-[box]
-width = 30.0
-depth = 24.0
-height = 10.0
-
-[sensor]
-face = "x0"
-center = [12.0, 4.0]
-size = [3.0, 3.0]
-
-[source]
-kind = "parallel"
-
+DESIGN = small_cell("shape-cli") + """\
 [geometry]
 efficiency_photons = 0
 """

@@ -39,6 +39,16 @@ def target_of(path: str | Path) -> Path:
     return path.with_name(m["stem"] + m["suffix"]) if m else path
 
 
+def remove_temporaries(folder: str | Path) -> list[Path]:
+    """Delete the `atomic_path` temporaries in folder (what a killed writer leaves: SIGKILL
+    runs no cleanup); return them. Their targets are untouched: each is whole or absent."""
+    folder = Path(folder)
+    stale = [p for p in folder.iterdir() if p.is_file() and _TEMPORARY.match(p.name)] if folder.is_dir() else []
+    for p in stale:
+        p.unlink(missing_ok=True)
+    return stale
+
+
 @contextlib.contextmanager
 def atomic_path(target: str | Path) -> Iterator[Path]:
     """Yield a temporary path in the target's folder; rename it over target on success.

@@ -289,6 +289,10 @@ def optimize(design, out_dir: str | Path, *, resume: bool = False, workers: int 
     if out_dir.exists() and not out_dir.is_dir():
         raise InputError(str(out_dir), None, "--out exists and is not a folder")
     state = check_resume(design, out_dir) if resume else None
+    if resume:
+        from pipeline.atomic import remove_temporaries
+
+        remove_temporaries(out_dir)        # a killed run's half-written checkpoint, if any
 
     x, y = _grid(design)
     scene = Scene.from_design(design)

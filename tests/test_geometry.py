@@ -431,3 +431,58 @@ def test_step_of_a_plane_just_below_a_sensor_top_keeps_the_stls_volume(tmp_path)
     info = shape(design, Heightfield(x, y, z), tmp_path, source="plane")
     assert info["smoothing"]["exact"]
     assert abs(info["step"]["volume_vs_stl_rel"]) < 1e-3
+
+
+def test_a_face_creased_by_the_floor_is_traced_as_the_part_carries_it():
+    """A dome clipped at the floor (a zoo window-sensor optimum): the crease runs inside cells.
+
+    There the kernel's interpolation of the clipped nodes departs from the part by 0.32 mm,
+    and on a zoo design the part caught 4.9 % more light than its traced face.  The face
+    handed to the kernel (geometry.json's smoothed efficiency) must follow the part.
+    """
+    from pipeline.trace.surface_mesh import heightfield_mesh
+
+    hf = Heightfield.from_function(W, D, N, N, lambda X, Y: np.clip(
+        6.0 - 0.05 * ((X - 15.0) ** 2 + (Y - 12.0) ** 2), 1.0, H))
+    part = build_part(small_design(), hf)
+    assert part.smoothing.exact
+    rng = np.random.default_rng(3)
+    xy = rng.uniform([0.5, 0.5], [W - 0.5, D - 0.5], (4000, 2))
+    origins = np.column_stack([xy, np.full(len(xy), -1.0)])
+    up = np.tile([0.0, 0.0, 1.0], (len(xy), 1))
+
+    def first_hit(mesh):
+        loc, ray, _ = mesh.ray.intersects_location(origins, up, multiple_hits=True)
+        z = np.full(len(xy), np.inf)
+        np.minimum.at(z, ray, loc[:, 2])
+        return z
+
+    traced = first_hit(heightfield_mesh(part.smoothed_heightfield))
+    assert np.abs(traced - first_hit(part.mesh)).max() <= 0.06
+
+
+def test_the_exact_fit_passes_through_a_floor_plateaus_rim():
+    """The rim of a clipped plateau is fitted, so the crease stays where the optimiser's grid put it.
+
+    Left free (only the plateau's inside may pass below the floor), the spline dove below
+    the floor at the rim, the crease moved into the dome's foot, and a zoo part caught
+    4.9 % more light than its surface (docs/geometry.md).
+    """
+    from pipeline.geometry.smoothing import RIM_DIP_MM
+    hf = Heightfield.from_function(W, D, N, N, lambda X, Y: np.clip(
+        6.0 - 0.05 * ((X - 15.0) ** 2 + (Y - 12.0) ** 2), 1.0, H))
+    res = smooth_heightfield(hf, 0.1, H, (), 1.0, 50.0, 2.0)
+    assert res.exact
+    on_floor = hf.z <= hf.z.min() + 1e-9
+    free = np.pad(~on_floor, 1)
+    near_free = np.zeros_like(on_floor)
+    for dy in (0, 1, 2):
+        for dx in (0, 1, 2):
+            near_free |= free[dy:dy + N, dx:dx + N]
+    rim = on_floor & near_free                       # floor nodes with a free neighbour
+    assert rim.sum() > 20 and (on_floor & ~near_free).sum() > 20
+    X, Y = np.meshgrid(hf.x, hf.y)
+    # aimed just below the floor, so the spline crosses it there (a tangent spline left slivers)
+    dip = RIM_DIP_MM
+    assert np.abs(res.surface.raw(X[rim], Y[rim]) - (hf.z.min() - dip)).max() <= 0.005 + 1e-9
+    assert np.abs(res.surface.grid(hf.x, hf.y) - hf.z).max() <= 0.005 + 1e-9     # the part: on every node

@@ -257,3 +257,88 @@ def test_diffuse_light_searches_wide_and_directed_light_restarts_small(tmp_path,
     from pipeline.ga.portfolio import Portfolio
     opt = Portfolio(design, *_grid(design), np.random.default_rng(1))
     assert opt.refine_step == (DIFFUSE_REFINE_STEP if kind == "isotropic" else REFINE_STEP)
+
+
+@pytest.mark.parametrize("kind", ["parallel", "isotropic"])
+def test_diffuse_light_refines_first_in_the_middle_chromosome(tmp_path, kind):
+    # diffuse light: the first refine run searches degree < 4 per axis (16 genes) from the
+    # race's winner, the fine chromosome's higher terms held; a parallel beam refines in
+    # the fine chromosome at once
+    from pipeline.ga.portfolio import MIDDLE_MODES, Portfolio
+
+    design = design_from_dict(CELL | {"source": {"kind": kind}}, "cell")
+    opt = Portfolio(design, *_grid(design), np.random.default_rng(1))
+    start = np.zeros(opt.fine.size)
+    start[0] = 10.0
+    opt.phase, opt.refine_start = "refine", start
+    opt.ask()
+    lifted = opt._pending["genes"]                      # what is traced, fine genes
+    level = opt.fine.degrees.max(axis=1)
+    moved = np.abs(lifted - start).max(axis=0) > 1e-9
+    if kind == "isotropic":
+        assert opt.es.mean.size == MIDDLE_MODES ** 2 and "middle" in opt.run_meta["label"]
+        assert moved[level == MIDDLE_MODES - 1].all() and not moved[level >= MIDDLE_MODES].any()
+    else:
+        assert opt.es.mean.size == opt.fine.size and moved[level >= MIDDLE_MODES].any()
+
+    # the whole run: the middle run is logged, ends within its share, the fine runs follow
+    if kind == "isotropic":
+        path = tiny_design(tmp_path, kind=kind, face="x0", evaluations=800, photons=400)
+        log = optimize(load_design(path), tmp_path / "out").summary["made_by"]["log"]
+        refine = [e["run"] for e in log if e.get("phase") == "refine"]
+        assert refine and "middle" in refine[0]
+
+
+@pytest.mark.parametrize("scan_gain, expect", [(0.001, 10.5), (0.02, 10.7)])
+def test_the_final_race_keeps_the_sensor_top_plane_unless_a_plane_beats_it(scan_gain, expect):
+    # planes a few tenths of a mm apart differ by less than the race resolves: the plane at
+    # the wall sensor's top (10.5 mm here) is the incumbent, and the scan's best plane
+    # (10.7 mm) must beat it like any challenger
+    from pipeline.ga.portfolio import Portfolio
+    from pipeline.ga.race import Race
+
+    design = design_from_dict(CELL | {"source": {"kind": "isotropic"}}, "cell")
+    opt = Portfolio(design, *_grid(design), np.random.default_rng(1))
+    opt.plane_genes = opt.plane_genes.copy()
+    opt.plane_genes[0] = 10.7
+    planes, labels = opt._final_planes()
+    assert labels == ["best plane", "plane at sensor top 10.50 mm"]
+    refined = planes[:1].copy()
+    refined[0, 0], refined[0, 1] = 9.0, 0.5
+    opt.phase = "final"
+    opt.cand_genes, opt.cand_labels = np.concatenate([refined, planes]), ["refine 1: mean"] + labels
+    opt.race = Race(3)
+    rng = np.random.default_rng(4)
+    common = rng.normal(0.0, 0.004, 40)                  # paired: the same photons for all three
+    own = rng.normal(0.0, 0.004, (3, 40))               # a 0.001 gain is about 1 paired SE
+    opt.race.add_round(np.array([0.100, 0.1225 + scan_gain, 0.1225])[:, None] + common + own)
+    opt._finish_race()
+    assert opt.phase == "done" and opt.best_genes[0] == pytest.approx(expect)
+
+
+def test_a_portfolio_restored_in_its_middle_run_asks_exactly_what_the_original_asks():
+    # the middle run lives in run_meta (its lift) and the CMA-ES state: a checkpoint taken
+    # inside it must resume bit for bit
+    from pipeline.ga.portfolio import Portfolio
+
+    design = design_from_dict(CELL | {"source": {"kind": "isotropic"}}, "cell")
+    design = design.replace(ga=dataclasses.replace(design.ga, evaluations=1200))
+    x, y = _grid(design, 16)
+    opt = Portfolio(design, x, y, np.random.default_rng(3))
+
+    def tell(o, req):
+        # a smooth stand-in for the tracer: best near a 9 mm plane with a bump, M batches
+        score = -np.mean((req.heights - 9.0) ** 2, axis=(1, 2)) / 100.0 + 0.5
+        o.tell(np.repeat(score[:, None], design.ga.batches, axis=1))
+
+    while not (opt.phase == "refine" and opt.es is not None and opt.run_meta["kind"] == "middle"
+               and opt.es.generation >= 2):
+        assert not opt.stop()
+        tell(opt, opt.ask())
+    arrays, meta = opt.state()
+    twin = Portfolio.restore(design, x, y, arrays, meta)
+    for _ in range(6):
+        a, b = opt.ask(), twin.ask()
+        assert np.array_equal(a.heights, b.heights) and (a.photons, a.seed) == (b.photons, b.seed)
+        tell(opt, a)
+        tell(twin, b)

@@ -22,10 +22,12 @@ measured on the generated zoo (benchmarks/design_zoo.py, docs/results.md).
 5. **Refine.**  CMA-ES in the fine chromosome (degree < `surface.modes` per
    axis), from the winner embedded exactly, with a small step, the higher
    orders smaller still; a run that ends early hands its mean to a new one.
+   For diffuse light the first refine run searches the middle chromosome
+   (degree < 4 per axis) with a larger step, then the fine runs follow.
 6. **Final race.**  The refined mean and best, the first race's winner and
    the planes (the scan's best, each wall sensor's top edge) race on fresh
-   photons; the best plane is kept unless a challenger beats it, and the
-   winner is the result,
+   photons; the plane at the highest wall sensor top (else the best plane)
+   is kept unless a challenger beats it, and the winner is the result,
    and its race estimate (photons that did not choose it) is the selection
    fitness reported.
 
@@ -78,6 +80,13 @@ WIDE_STEP = 0.15
 #: Measured on the zoo: beside pycma and NGOpt on a generic chromosome with large steps,
 #: small-step restarts ended 3-6 % below them on 7 of 16 diffuse designs (results.md).
 DIFFUSE_REFINE_STEP = 0.02
+#: Diffuse light, first refine run: CMA-ES in the middle chromosome (Legendre degree < 4 per
+#: axis, 16 genes: a dome can lean and narrow, which the coarse 6 cannot), from the race's
+#: winner, with this step (RMS height change, fraction of the height), twice the usual
+#: population, and at most this share of the refine budget; the fine runs follow from its mean.
+MIDDLE_MODES = 4
+MIDDLE_STEP = 0.05
+MIDDLE_SHARE = 0.5
 #: After the screen, the best plane's height is scanned: this many heights from the
 #: floor to the top (and each wall sensor's top edge), then as many again within one
 #: step of the best, on `PLANE_PHOTONS` x `photons` common photons: for isotropic light
@@ -107,7 +116,7 @@ DISTINCT_RMS = 0.05
 #: The best distinct screened surfaces that race beside the search results.
 SCREENED_IN_RACE = 3
 #: The final race keeps the best plane unless its leader beats it at this one-sided
-#: level, corrected for the number of challengers (Bonferroni: with 7 of them, z > 2.7).
+#: level, corrected for the number of challengers, every other candidate (Bonferroni: with 10, z > 2.81).
 PLANE_ALPHA = 0.025
 #: `[ga] guide`: guide positions the screen tries every plane at, and the guide gene's
 #: first step (fraction of its range) in local, wide and refine runs.
@@ -169,6 +178,7 @@ class Portfolio:
         self.coarse = LegendreChromosome(len(x), len(y), COARSE_MODES, total=COARSE_TOTAL)
         self._coarse_rms = surface_rms(self.coarse)
         fine_modes = max(surface.resolved("portfolio")[1], COARSE_MODES)
+        self.middle = LegendreChromosome(len(x), len(y), min(MIDDLE_MODES, fine_modes))
         self.fine = LegendreChromosome(len(x), len(y), fine_modes)
         self.rng = rng
         self.budget = int(ga.evaluations)
@@ -389,7 +399,19 @@ class Portfolio:
         """The next search or refine run: its CMA-ES and bookkeeping."""
         H = self.height
         kind = "full"
-        if self.phase == "refine":
+        lift_base = None
+        if self.phase == "refine" and self.diffuse and MIDDLE_SHARE > 0 and self.refine_runs == 0:
+            # the middle chromosome, the start's other fine terms (if any) held
+            start = self._to_middle(self.refine_start)
+            lift_base = self.refine_start - self._from_middle(start)
+            sigma = MIDDLE_STEP * H / surface_rms(self.middle)
+            pop = 2 * (4 + int(3 * np.log(self.middle.size)))
+            self.es = CMASearch(start, sigma, popsize=pop,
+                                scales=self._with_guide(np.ones(self.middle.size), sigma, GUIDE_STEPS[1]))
+            self.refine_runs += 1
+            label = f"refine {self.refine_runs}: middle chromosome, step {MIDDLE_STEP:g} H, population {pop}"
+            kind = "middle"
+        elif self.phase == "refine":
             start, step = self.refine_start, self.refine_step
             levels = self.fine.levels
             scales = REFINE_ORDER_SHRINK ** np.maximum(levels - (COARSE_MODES - 1), 0)
@@ -419,7 +441,8 @@ class Portfolio:
                          "photons": self.min_photons if self.phase == "search"
                          else self.max_photons, "best": -np.inf, "stall": 0, "medians": [],
                          "start_evaluations": self.evaluations,
-                         "best_genes": self.es.mean.tolist()}
+                         "lift_base": None if lift_base is None else lift_base.tolist()}
+        self.run_meta["best_genes"] = self._lift(self.es.mean).tolist()
 
     def _with_guide(self, scales: np.ndarray, sigma: float, fraction: float) -> np.ndarray | None:
         """Per-gene scales with the guide gene's: its step `fraction` of the guide's range."""
@@ -442,9 +465,24 @@ class Portfolio:
         screened = len(self.screen_fitness)
         return int(screened + share * max(self.budget - screened, 0))
 
+    def _to_middle(self, genes: np.ndarray) -> np.ndarray:
+        """Fine genes (guide gene last, if any) truncated to the middle chromosome's."""
+        genes = np.asarray(genes, dtype=np.float64)
+        G = self.fine.size
+        return np.concatenate([self.fine.project_to(genes[..., :G], self.middle), genes[..., G:]], axis=-1)
+
+    def _from_middle(self, genes: np.ndarray) -> np.ndarray:
+        """Middle genes (guide gene last, if any) as fine genes, the terms it lacks 0."""
+        genes = np.asarray(genes, dtype=np.float64)
+        g = self.middle.size
+        return np.concatenate([self.fine.embed(genes[..., :g], self.middle), genes[..., g:]], axis=-1)
+
     def _lift(self, es_genes: np.ndarray) -> np.ndarray:
-        """The run's genes in its chromosome (the identity: every run searches them all)."""
-        return es_genes
+        """The run's genes in its search chromosome: the middle run's in the fine one, else as they are."""
+        base = self.run_meta.get("lift_base")
+        if base is None:
+            return es_genes
+        return self._from_middle(es_genes) + np.asarray(base)
 
     def _tell_run(self, genes, fitness, samples, fine: bool, end: int) -> None:
         es, meta = self.es, self.run_meta
@@ -475,6 +513,9 @@ class Portfolio:
         stalled = meta["stall"] >= STALL_GENERATIONS
         if not fine and self.evaluations - meta["start_evaluations"] > RUN_SHARE * (end - len(self.screen_fitness)):
             stalled = True      # one run may not take the whole search: other starts wait
+        if meta["kind"] == "middle" and self.evaluations - meta["start_evaluations"] > (
+                MIDDLE_SHARE * (end - meta["start_evaluations"])):
+            stalled = True      # the fine runs get the rest
         out_of_budget = self.evaluations + es.popsize > end
         if converged or stalled or out_of_budget:
             self._end_run(fine, "converged" if converged else "stalled" if stalled else "budget")
@@ -485,7 +526,7 @@ class Portfolio:
         """The running CMA-ES's step as the RMS height change it makes, mm (the guide gene aside)."""
         es = self.es
         sd = np.sqrt(np.diag(es.C))
-        chrom = self.fine if fine else self.coarse
+        chrom = self.middle if self.run_meta["kind"] == "middle" else self.fine if fine else self.coarse
         return es.sigma * surface_rms(chrom, sd[:chrom.size])
 
     def _end_run(self, fine: bool, why: str) -> None:
@@ -496,7 +537,7 @@ class Portfolio:
         """
         meta = self.run_meta
         if self.phase == "refine":
-            self.refine_start = self.es.mean.copy()
+            self.refine_start = self._lift(self.es.mean)
         for genes in (self._lift(self.es.mean), np.asarray(meta["best_genes"])):
             g = genes if fine else self._to_fine(genes)
             self.cand_genes = np.concatenate([self.cand_genes, g[None]])
@@ -576,10 +617,8 @@ class Portfolio:
 
             n_planes = sum(lab.startswith(("best plane", "plane at")) for lab in self.cand_labels)
             first = len(self.cand_genes) - n_planes
-            est = self.race.estimates()
-            alive = [i for i in range(first, len(self.cand_genes)) if self.race.alive[i]]
-            plane = max(alive, key=lambda i: est[i]) if alive else first   # none alive: the leader
-            z = float(norm.isf(PLANE_ALPHA / max(first, 1)))
+            plane = self._incumbent_plane(first)
+            z = float(norm.isf(PLANE_ALPHA / max(len(self.cand_genes) - 1, 1)))
             lead = self.race.leader_over(plane, z)
         est = self.race.estimates()
         self.log.append({"phase": self.phase, "run": "race", "winner": self.cand_labels[lead],
@@ -597,6 +636,26 @@ class Portfolio:
                 self._next_phase()
         else:
             self.phase = "done"
+
+    def _incumbent_plane(self, first: int) -> int:
+        """The final race's incumbent among its planes (candidates `first` on).
+
+        The plane at the highest wall sensor top (the lowest plane that leaves
+        every wall sensor uncovered: the best measured for diffuse light) when
+        it is still in the race; else the best alive plane.  Planes a few
+        tenths of a mm apart differ by less than the race resolves: taking
+        the best of them on race photons picked a plane 0.2 mm above the
+        sensor top on arapuca-isotropic that 200,000 fresh photons put
+        0.0011 below it (z = -1.9); the other planes challenge it like any
+        candidate.
+        """
+        idx = range(first, len(self.cand_genes))
+        tops = [i for i in idx if self.cand_labels[i].startswith("plane at sensor top") and self.race.alive[i]]
+        if tops:
+            return max(tops, key=lambda i: self.cand_genes[i][0])
+        est = self.race.estimates()
+        alive = [i for i in idx if self.race.alive[i]]
+        return max(alive, key=lambda i: est[i]) if alive else first    # none alive: the leader
 
     def _set_best(self, genes: np.ndarray, fitness: float) -> None:
         self.best_genes = np.array(genes, dtype=np.float64)

@@ -46,6 +46,11 @@ SNAP_MM = 1e-7
 #: far below any print or mill, and what a resonant design needs (a 0.35 mm rounding
 #: cost one 15 % of its light).
 EXACT_FIT_MM = 0.005
+#: The exact fit aims the rim of a plateau on a clip plane this far beyond the plane (mm),
+#: so the spline crosses the plane there instead of touching it: aimed at the plane, the
+#: spline ran tangent to the floor and the booleans left slivers (zoo parts whose STL had
+#: open edges, and a STEP 28 % short of its STL).
+RIM_DIP_MM = 0.05
 
 
 class TensorSpline:
@@ -177,8 +182,9 @@ class SmoothingResult:
                   "departure at the nodes within bounds, clipped to [min z, H]")
         if self.exact:
             method = ("already buildable (slope and curvature within the limits): the same spline "
-                      f"fitted through the nodes to {EXACT_FIT_MM:g} mm, the nodes on the clip planes "
-                      "left to the planes (the fit may pass beyond them there), clipped to [min z, H]")
+                      f"fitted through the nodes to {EXACT_FIT_MM:g} mm, the nodes inside plateaus on the clip "
+                      "planes left to the planes (the fit may pass beyond them there), the plateaus' rims "
+                      f"aimed {RIM_DIP_MM:g} mm beyond them, clipped to [min z, H]")
         return {
             "method": method,
             "exact": self.exact,
@@ -364,8 +370,14 @@ def is_buildable(hf: Heightfield, z_hi: float, max_slope_deg: float | None,
     return float(max_curvature(z, hf.x, hf.y, float(z.min()), z_hi)[0]) <= 1.0 / min_radius
 
 
-def _separable_maker(hf: Heightfield, z: np.ndarray, z_lo: float, z_hi: float, floors: tuple):
-    """make(lam, raise_floors, wall_lift) -> (SmoothSurface, residuals at the nodes): the tensor fit."""
+def _separable_maker(hf: Heightfield, z: np.ndarray, z_lo: float, z_hi: float, floors: tuple,
+                     target: np.ndarray | None = None):
+    """make(lam, raise_floors, wall_lift) -> (SmoothSurface, residuals at the nodes): the tensor fit.
+
+    The spline is fitted to `target` (default `z`); the residuals are the clipped
+    surface's departures from `z`.
+    """
+    fit = z if target is None else target
     ax = _axis_smoother(np.asarray(hf.x, np.float64))
     ay = _axis_smoother(np.asarray(hf.y, np.float64))
 
@@ -379,7 +391,7 @@ def _separable_maker(hf: Heightfield, z: np.ndarray, z_lo: float, z_hi: float, f
 
     def make(lam: float, raise_floors: bool = False, wall_lift=None):
         Ax, Ay = operator(ax, lam), operator(ay, lam)
-        coef = Ax @ z.T @ Ay.T                                            # (ncx, ncy)
+        coef = Ax @ fit.T @ Ay.T                                          # (ncx, ncy)
         if wall_lift is not None:
             coef = wall_lift(coef)
         if raise_floors:
@@ -418,42 +430,74 @@ def _largest_penalty(make, ok):
 
 
 def plateau(on_plane: np.ndarray) -> np.ndarray:
-    """Nodes of a ``(ny, nx)`` mask with a grid neighbour also in it (a clipped plateau).
+    """The inside of a clipped plateau: nodes of a ``(ny, nx)`` mask whose 8 neighbours are in it too.
 
-    An isolated node on a clip plane is just the surface's lowest (highest)
-    point, such as each corner of a paraboloid: it is fitted like any other.
+    Only these are censored (the spline may pass beyond the clip plane
+    there; the clip makes them flat).  The plateau's rim is fitted
+    (`rim_targets`), which pins the crease where the optimiser's grid has
+    it: with the rim free too, the spline dove below the floor past it, the
+    crease moved up to 0.37 mm into the foot of a dome, and that zoo part
+    caught 5.7 % more light than the surface it was made from.  An isolated
+    node on a clip plane (a paraboloid's corner) is fitted like any other.
+    Beyond the grid's edge counts as on the plane.
     """
     m = np.asarray(on_plane, dtype=bool)
+    pad = np.pad(m, 1, constant_values=True)
+    inside = m.copy()
+    ny, nx = m.shape
+    for dy in (0, 1, 2):
+        for dx in (0, 1, 2):
+            inside &= pad[dy:dy + ny, dx:dx + nx]
+    return inside & _has_neighbour(m)
+
+
+def _has_neighbour(m: np.ndarray) -> np.ndarray:
     nb = np.zeros_like(m)
     nb[1:, :] |= m[:-1, :]
     nb[:-1, :] |= m[1:, :]
     nb[:, 1:] |= m[:, :-1]
     nb[:, :-1] |= m[:, 1:]
-    return m & nb
+    return nb
 
 
+def rim_targets(z: np.ndarray, z_lo: float, z_hi: float) -> np.ndarray:
+    """The exact fit's node targets: `z`, the rim of each clip-plane plateau RIM_DIP_MM beyond its plane.
 
-def _exact_fit(hf: Heightfield, z: np.ndarray, z_lo: float, z_hi: float, floors: tuple, make):
+    The rim: nodes on the plane with a neighbour on it, not inside (`plateau`).
+    Clipped, the surface is on the plane there again, so every node's
+    departure is unchanged.
+    """
+    z = np.asarray(z, dtype=np.float64)
+    target = z.copy()
+    for on, sign in ((z <= z_lo + 1e-9, -1.0), (z >= z_hi - 1e-9, 1.0)):
+        rim = on & _has_neighbour(on) & ~plateau(on)
+        target[rim] += sign * RIM_DIP_MM
+    return target
+
+
+def _exact_fit(hf: Heightfield, z: np.ndarray, z_lo: float, z_hi: float, floors: tuple):
     """Fit an already buildable surface through its nodes: (SmoothSurface, residuals) or None.
 
     Without plateaus on the clip planes, the tensor fit with the largest
     penalty that keeps every node within EXACT_FIT_MM.  With them,
-    `_censored_fit`.
+    `_censored_fit`.  Either aims at `rim_targets`.
     """
     top = plateau(z >= z_hi - 1e-9)
     bottom = plateau(z <= z_lo + 1e-9)
+    target = rim_targets(z, z_lo, z_hi)
     if top.any() or bottom.any():
-        return _censored_fit(hf, z, z_lo, z_hi, floors, top, bottom)
+        return _censored_fit(hf, z, z_lo, z_hi, floors, top, bottom, target)
 
     def within(res) -> bool:
         return np.abs(res).max() <= EXACT_FIT_MM
 
+    make = _separable_maker(hf, z, z_lo, z_hi, floors, target)
     surf, res = _largest_penalty(lambda lam: make(lam, raise_floors=bool(floors)), within)
     return (surf, res) if within(res) else None
 
 
 def _censored_fit(hf: Heightfield, z: np.ndarray, z_lo: float, z_hi: float, floors: tuple,
-                  top: np.ndarray, bottom: np.ndarray):
+                  top: np.ndarray, bottom: np.ndarray, target: np.ndarray):
     """The smoothest spline through the free nodes within EXACT_FIT_MM, clip-plane nodes censored.
 
     A plateau node (`top` / `bottom`, ``(ny, nx)`` masks) at the box top (or
@@ -476,7 +520,7 @@ def _censored_fit(hf: Heightfield, z: np.ndarray, z_lo: float, z_hi: float, floo
     B = sp.kron(Bx, By, format="csr")                     # rows: ix * ny + iy (z.T raveled)
     P = (sp.kron(Lx.T @ Lx, sp.identity(ncy)) + sp.kron(sp.identity(ncx), Ly.T @ Ly)).tocsr()
     ridge = 1e-10 * sp.identity(ncx * ncy, format="csr")
-    target = z.T.ravel()
+    target = np.asarray(target, np.float64).T.ravel()    # the fit's node targets (`rim_targets`)
     top, bottom = top.T.ravel(), bottom.T.ravel()          # the plateaus, in the fit's node order
     censored = top | bottom
 
@@ -555,7 +599,7 @@ def smooth_heightfield(hf: Heightfield, tolerance: float, z_hi: float,
     clipped = {"ceiling": float(np.mean(z >= z_hi - 1e-9)), "floor": float(np.mean(z <= z_lo + 1e-9))}
     make = _separable_maker(hf, z, z_lo, z_hi, floors)
     if is_buildable(hf, z_hi, max_slope_deg, min_radius):
-        exact = _exact_fit(hf, z, z_lo, z_hi, floors, make)
+        exact = _exact_fit(hf, z, z_lo, z_hi, floors)
         if exact is not None:
             surf, res = exact
             dep = np.abs(res)

@@ -37,6 +37,11 @@ log = logging.getLogger(__name__)
 CHORD_MARGIN = 0.8
 #: Largest uniform refinement of the grid heightfield handed to the kernel.
 TRACE_REFINE_MAX = 8
+#: A face that crosses a clip plane (min z or H) has its crease inside grid cells, where the
+#: kernel's linear interpolation between clipped nodes departs from the part: by 0.37 mm on a
+#: zoo design whose part then caught 4.9 % more light than its traced face.  Such a face is
+#: traced on the grid refined by this (0.05 mm there).
+TRACE_REFINE_CREASED = 8
 #: Rays cast up through the window to measure the meshed optical face.
 DEPARTURE_RAYS = 4000
 
@@ -91,20 +96,51 @@ class Part:
 
     @property
     def trace_refine(self) -> int:
-        """Refinement of the input grid for `smoothed_heightfield` (the face's largest, at most 8)."""
-        return int(min(self.face.factors.max(), TRACE_REFINE_MAX))
+        """Refinement of the input grid for `smoothed_heightfield`.
+
+        The face's largest, or TRACE_REFINE_CREASED where the spline crosses a
+        clip plane; at most TRACE_REFINE_MAX.
+        """
+        k = int(self.face.factors.max())
+        if self.creased:
+            k = max(k, TRACE_REFINE_CREASED)
+        return int(min(k, TRACE_REFINE_MAX))
+
+    @property
+    def creased(self) -> bool:
+        """Whether the smoothed spline crosses a clip plane (the part has a crease there)."""
+        surf = self.smoothing.surface
+        if getattr(surf, "spline", None) is None:
+            return False
+        x = refine_axis(self.input_grid[0], TRACE_REFINE_CREASED)
+        y = refine_axis(self.input_grid[1], TRACE_REFINE_CREASED)
+        X, Y = np.meshgrid(x, y)
+        raw = surf.raw(X, Y)
+        return bool(np.any(raw < surf.z_lo - 1e-6) or np.any(raw > surf.z_hi + 1e-6))
 
     @property
     def smoothed_heightfield(self) -> Heightfield:
-        """The smoothed face sampled on the input grid refined uniformly by `trace_refine`.
+        """The part's optical face on the input grid refined uniformly by `trace_refine`.
 
-        A grid heightfield for the kernel.  It is the STL's face exactly where no
-        clip plane cuts a cell and every cell has that refinement; elsewhere it
-        departs from it by at most its chord error (`trace_grid_chord_error`).
+        A grid heightfield for the kernel, sampled from the meshed face itself
+        (its piecewise-linear interpolation before the clip planes, then
+        clipped as the solid's booleans clip it), so the kernel traces the
+        facets the STL carries: exactly wherever the grid holds the face's
+        nodes, and where a clip plane crosses a cell within that cell's
+        crease (`grid_vs_smoothed_max_mm` reports the departure from the
+        smoothed surface).
         """
+        from matplotlib.tri import LinearTriInterpolator, Triangulation
+
         k = self.trace_refine
         x, y = refine_axis(self.input_grid[0], k), refine_axis(self.input_grid[1], k)
-        return Heightfield(x, y, self.smoothing.surface.grid(x, y))
+        v = self.face.vertices
+        tri = Triangulation(v[:, 0], v[:, 1], self.face.faces)
+        X, Y = np.meshgrid(x, y)
+        z = LinearTriInterpolator(tri, v[:, 2])(X, Y)
+        if np.ma.is_masked(z):       # outside every triangle (round-off at the walls): the spline
+            z = np.where(np.ma.getmaskarray(z), self.smoothing.surface.raw(X, Y), np.ma.getdata(z))
+        return Heightfield(x, y, self.smoothing.surface.clip(np.asarray(z, np.float64)))
 
 
 def mesh_face(surface, hf: Heightfield, tolerance: float, max_refine: int, source: str) -> FaceMesh:

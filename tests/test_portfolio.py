@@ -281,12 +281,12 @@ def test_diffuse_light_refines_first_in_the_middle_chromosome(tmp_path, kind):
     else:
         assert opt.es.mean.size == opt.fine.size and moved[level >= MIDDLE_MODES].any()
 
-    # the whole run: the middle run is logged, ends within its share, the fine runs follow
+    # the whole run: the middle run comes first and leaves budget to the fine runs after it
     if kind == "isotropic":
         path = tiny_design(tmp_path, kind=kind, face="x0", evaluations=800, photons=400)
         log = optimize(load_design(path), tmp_path / "out").summary["made_by"]["log"]
         refine = [e["run"] for e in log if e.get("phase") == "refine"]
-        assert refine and "middle" in refine[0]
+        assert len(refine) >= 2 and "middle" in refine[0] and "middle" not in refine[1]
 
 
 @pytest.mark.parametrize("scan_gain, expect", [(0.001, 10.5), (0.02, 10.7)])
@@ -327,7 +327,7 @@ def test_a_portfolio_restored_in_its_middle_run_asks_exactly_what_the_original_a
     opt = Portfolio(design, x, y, np.random.default_rng(3))
 
     def tell(o, req):
-        # a smooth stand-in for the tracer: best near a 9 mm plane with a bump, M batches
+        # a smooth stand-in for the tracer (best at a 9 mm plane), the same on all M batches
         score = -np.mean((req.heights - 9.0) ** 2, axis=(1, 2)) / 100.0 + 0.5
         o.tell(np.repeat(score[:, None], design.ga.batches, axis=1))
 

@@ -11,6 +11,7 @@ mix of old and new outputs.
 from __future__ import annotations
 
 import contextlib
+import functools
 import hashlib
 import json
 import logging
@@ -38,9 +39,9 @@ CHORD_MARGIN = 0.8
 #: Largest uniform refinement of the grid heightfield handed to the kernel.
 TRACE_REFINE_MAX = 8
 #: A face that crosses a clip plane (min z or H) has its crease inside grid cells, where the
-#: kernel's linear interpolation between clipped nodes departs from the part: by 0.37 mm on a
-#: zoo design whose part then caught 4.9 % more light than its traced face.  Such a face is
-#: traced on the grid refined by this (0.05 mm there).
+#: kernel's linear interpolation between clipped nodes departs from the part (0.32 mm on a
+#: floor-clipped test dome at the face's own refinement, 0.05 mm at 8).  Such a face is
+#: traced on the grid refined by this.
 TRACE_REFINE_CREASED = 8
 #: Rays cast up through the window to measure the meshed optical face.
 DEPARTURE_RAYS = 4000
@@ -106,7 +107,7 @@ class Part:
             k = max(k, TRACE_REFINE_CREASED)
         return int(min(k, TRACE_REFINE_MAX))
 
-    @property
+    @functools.cached_property
     def creased(self) -> bool:
         """Whether the smoothed spline crosses a clip plane (the part has a crease there)."""
         surf = self.smoothing.surface

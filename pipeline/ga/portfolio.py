@@ -83,7 +83,8 @@ DIFFUSE_REFINE_STEP = 0.02
 #: Diffuse light, first refine run: CMA-ES in the middle chromosome (Legendre degree < 4 per
 #: axis, 16 genes: a dome can lean and narrow, which the coarse 6 cannot), from the race's
 #: winner, with this step (RMS height change, fraction of the height), twice the usual
-#: population, and at most this share of the refine budget; the fine runs follow from its mean.
+#: population, and at most this share of the refine budget (0: no middle run); the fine runs
+#: follow from its mean.
 MIDDLE_MODES = 4
 MIDDLE_STEP = 0.05
 MIDDLE_SHARE = 0.5

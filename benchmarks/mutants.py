@@ -220,6 +220,22 @@ MUTANTS = [
       tuple(GEOMETRY), "the face mesh refined to 95 % of its chord tolerance instead of 80 %"),
     M("resources-node-estimate-tenfold-low", "pipeline/resources.py", "KERNEL_BYTES_PER_NODE = 120",
       "KERNEL_BYTES_PER_NODE = 12", tuple(MACHINE), "the up-front memory estimate per grid node 10x too low"),
+    # ---- issue 8, the part against its surface; the diffuse optimiser ----------------------
+    M("geometry-plateau-rim-censored", "pipeline/geometry/smoothing.py",
+      "    return inside & _has_neighbour(m)", "    return m & _has_neighbour(m)", tuple(GEOMETRY),
+      "the exact fit leaves a plateau's rim free (the spline dives below the floor there)"),
+    M("geometry-rim-aimed-at-the-plane", "pipeline/geometry/smoothing.py", "RIM_DIP_MM = 0.05",
+      "RIM_DIP_MM = 0.0", tuple(GEOMETRY), "the rim aimed at the clip plane (a tangent spline)"),
+    M("geometry-traced-face-from-the-spline", "pipeline/geometry/stage.py",
+      "        z = LinearTriInterpolator(tri, v[:, 2])(X, Y)",
+      "        z = np.ma.masked_array(self.smoothing.surface.raw(X, Y))", tuple(GEOMETRY),
+      "geometry.json's smoothed face sampled from the spline, not from the part's triangles"),
+    M("portfolio-no-middle-run", "pipeline/ga/portfolio.py", "MIDDLE_SHARE = 0.5", "MIDDLE_SHARE = 0.0",
+      ("tests/test_portfolio.py",), "no middle-chromosome refine run for diffuse light"),
+    M("portfolio-best-plane-incumbent", "pipeline/ga/portfolio.py",
+      "        if tops:\n            return max(tops, key=lambda i: self.cand_genes[i][0])",
+      "        if False:\n            return max(tops, key=lambda i: self.cand_genes[i][0])",
+      ("tests/test_portfolio.py",), "the final race's incumbent is the best-estimated plane again"),
 ]
 
 

@@ -457,8 +457,12 @@ def test_a_face_creased_by_the_floor_is_traced_as_the_part_carries_it():
         np.minimum.at(z, ray, loc[:, 2])
         return z
 
-    traced = first_hit(heightfield_mesh(part.smoothed_heightfield))
-    assert np.abs(traced - first_hit(part.mesh)).max() <= 0.06
+    traced, carried = first_hit(heightfield_mesh(part.smoothed_heightfield)), first_hit(part.mesh)
+    assert np.abs(traced - carried).max() <= 0.06
+    # away from the crease the kernel sees the part's facets (0.006 mm here), not the
+    # spline they approximate (the spline on the same grid: 0.036 mm)
+    away = carried > hf.z.min() + 0.2
+    assert np.abs(traced - carried)[away].max() <= 0.015
 
 
 def test_the_exact_fit_passes_through_a_floor_plateaus_rim():
@@ -486,3 +490,34 @@ def test_the_exact_fit_passes_through_a_floor_plateaus_rim():
     dip = RIM_DIP_MM
     assert np.abs(res.surface.raw(X[rim], Y[rim]) - (hf.z.min() - dip)).max() <= 0.005 + 1e-9
     assert np.abs(res.surface.grid(hf.x, hf.y) - hf.z).max() <= 0.005 + 1e-9     # the part: on every node
+
+
+def test_a_zoo_part_with_floor_plateaus_exports_a_watertight_stl(tmp_path):
+    """A Lambertian zoo optimum with plateaus on the floor (benchmarks/design_zoo.py, seed 2).
+
+    With the plateaus' rims aimed at the floor itself the spline ran tangent to it, and
+    the booleans left slivers: this STL had open edges (`pipeline verify` failed it).
+    Aimed 0.05 mm below, the spline crosses the floor and the STL is closed.
+    """
+    import trimesh
+
+    from pipeline.surface_io import load_surface
+
+    design = design_from_dict({
+        "name": "zoo-lambertian-window-3",
+        "box": {"width": 56.886264178962676, "depth": 43.17518643030934, "height": 12.143534305074404},
+        "sensor": {"face": "window", "center": [28.179176975543697, 31.922409862937933],
+                   "size": [9.098202889184135, 9.098202889184135]},
+        "source": {"kind": "lambertian"},
+        "optics": {"max_reflections": 50, "reflectivity": {
+            "reflector": 0.9882176795610569, "walls": 0.9111764988119108, "window": 0.919576350349671}},
+        "geometry": {"efficiency_photons": 0},
+        "export": {"step": False, "gdml": False, "threemf": False},
+    })
+    b = design.box
+    hf = load_surface(Path(__file__).parent / "data" / "zoo-lambertian-window-3.npz", b.width, b.depth, b.height)
+    assert np.mean(hf.z <= hf.z.min() + 1e-9) > 0.1                   # plateaus on the floor
+    info = shape(design, hf, tmp_path)
+    assert info["smoothing"]["exact"]
+    mesh = trimesh.load(tmp_path / "reflector.stl")
+    assert mesh.is_watertight and len(mesh.split(only_watertight=False)) == 1

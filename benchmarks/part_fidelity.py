@@ -66,7 +66,7 @@ def main() -> int:
 
     zoo, out = Path(args.zoo), Path(args.out)
     names = args.designs.split(",") if args.designs else sorted(
-        p.parent.name for p in zoo.glob("*/ours/surface.npz"))
+        p.parent.parent.name for p in zoo.glob("*/ours/surface.npz"))
     if not names:
         print(f"{zoo}: no NAME/ours/surface.npz (run benchmarks/design_zoo.py first)", file=sys.stderr)
         return 2
@@ -77,7 +77,8 @@ def main() -> int:
         rel = row.get("part_over_surface")
         print(f"{name:28s} shape {row['shape_exit']} verify {row.get('verify_exit', '-')} "
               f"surface {row.get('surface') or 0:.4f} part {row.get('part') or 0:.4f} "
-              f"part/surface-1 {'-' if rel is None else f'{100 * rel:+.2f} %'}", flush=True)
+              f"part/surface-1 {'-' if rel is None else f'{100 * rel:+.2f} %'}"
+              f"{'  ' + row['error'][0] if row.get('error') else ''}", flush=True)
     (out / "part_fidelity.json").write_text(json.dumps(rows, indent=1))
     rels = [r["part_over_surface"] for r in rows.values() if "part_over_surface" in r]
     ok = sum(r["shape_exit"] == 0 and r.get("verify_exit") == 0 for r in rows.values())

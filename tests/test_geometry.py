@@ -492,30 +492,54 @@ def test_the_exact_fit_passes_through_a_floor_plateaus_rim():
     assert np.abs(res.surface.grid(hf.x, hf.y) - hf.z).max() <= 0.005 + 1e-9     # the part: on every node
 
 
-def test_a_zoo_part_with_floor_plateaus_exports_a_watertight_stl(tmp_path):
-    """A Lambertian zoo optimum with plateaus on the floor (benchmarks/design_zoo.py, seed 2).
-
-    With the plateaus' rims aimed at the floor itself the spline ran tangent to it, and
-    the booleans left slivers: this STL had open edges (`pipeline verify` failed it).
-    Aimed 0.05 mm below, the spline crosses the floor and the STL is closed.
-    """
-    import trimesh
-
-    from pipeline.surface_io import load_surface
-
-    design = design_from_dict({
-        "name": "zoo-lambertian-window-3",
+#: Three zoo optima (benchmarks/design_zoo.py) with plateaus on the floor, as the exported
+#: parts broke them: the spline tangent to the floor at a plateau's rim (seed 2), a node
+#: 1.7e-7 mm above the floor at a wall (seed 1, with the rim already aimed below), and a
+#: row of nodes snapped onto the floor with their neighbours above (seed 2).
+ZOO_PARTS = {
+    "zoo-lambertian-wall-3.npz": {
+        "box": {"width": 120.65460991326796, "depth": 76.32769827936731, "height": 22.08545793514578},
+        "sensor": {"face": "y1", "center": [113.97848908146523, 4.7837952680176805],
+                   "size": [3.1058742142902918, 3.1058742142902918]},
+        "source": {"kind": "lambertian"},
+        "optics": {"max_reflections": 50, "reflectivity": {
+            "reflector": 0.9153605211123853, "walls": 0.9432667419443398, "window": 0.9597569568149742}}},
+    "zoo-lambertian-window-3.npz": {
         "box": {"width": 56.886264178962676, "depth": 43.17518643030934, "height": 12.143534305074404},
         "sensor": {"face": "window", "center": [28.179176975543697, 31.922409862937933],
                    "size": [9.098202889184135, 9.098202889184135]},
         "source": {"kind": "lambertian"},
         "optics": {"max_reflections": 50, "reflectivity": {
-            "reflector": 0.9882176795610569, "walls": 0.9111764988119108, "window": 0.919576350349671}},
-        "geometry": {"efficiency_photons": 0},
-        "export": {"step": False, "gdml": False, "threemf": False},
-    })
+            "reflector": 0.9882176795610569, "walls": 0.9111764988119108, "window": 0.919576350349671}}},
+    "zoo1-isotropic-window-0.npz": {
+        "box": {"width": 104.84522682924529, "depth": 53.70647873311943, "height": 19.317046405225735},
+        "sensor": {"face": "window", "center": [88.76721434314098, 38.48305750838634],
+                   "size": [9.06113898437645, 9.06113898437645]},
+        "source": {"kind": "isotropic"},
+        "optics": {"max_reflections": 50, "reflectivity": {
+            "reflector": 0.9660355380520523, "walls": 0.9245552267243178, "window": 0.9768516998896255}}},
+}
+
+
+@pytest.mark.parametrize("surface", sorted(ZOO_PARTS))
+def test_a_zoo_part_with_floor_plateaus_exports_a_watertight_stl(tmp_path, surface):
+    """Zoo optima with plateaus on the floor: the STL `pipeline verify` reads must be closed.
+
+    With the plateaus' rims aimed at the floor itself the spline ran tangent to it, and
+    the booleans left slivers (open edges in the first STL); aimed 0.05 mm below, the
+    spline crosses the floor.  With nodes snapped onto the floor only within 1e-7 mm, one
+    1.7e-7 mm above it at a wall left an edge of four faces (the second); snapped onto it
+    within 1e-5 mm, a row of nodes on the floor between higher ones did (the third).
+    """
+    import trimesh
+
+    from pipeline.surface_io import load_surface
+
+    design = design_from_dict({"name": surface[:-4], **ZOO_PARTS[surface],
+                               "geometry": {"efficiency_photons": 0},
+                               "export": {"step": False, "gdml": False, "threemf": False}})
     b = design.box
-    hf = load_surface(Path(__file__).parent / "data" / "zoo-lambertian-window-3.npz", b.width, b.depth, b.height)
+    hf = load_surface(Path(__file__).parent / "data" / surface, b.width, b.depth, b.height)
     assert np.mean(hf.z <= hf.z.min() + 1e-9) > 0.1                   # plateaus on the floor
     info = shape(design, hf, tmp_path)
     assert info["smoothing"]["exact"]

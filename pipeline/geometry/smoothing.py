@@ -40,8 +40,12 @@ _LOG_LAM_RESOLUTION = 0.05
 _BISECTION_STEPS = 40
 #: Order of the derivative penalised: 3 leaves quadratics (x^2, x y^2, ...) unpenalised.
 _PENALTY_ORDER = 3
-#: Nodes this close (mm) to a clip plane are snapped onto it (exactly coplanar booleans).
-SNAP_MM = 1e-7
+#: A meshed node this close (mm) to a clip plane is moved this far beyond it, so the plane
+#: cuts the face cleanly (`stage.mesh_face`).  Snapped onto the plane within 1e-7 mm, a node
+#: 1.7e-7 mm above the floor at a wall left an edge of four faces in one zoo part's float32
+#: STL; snapped onto it within 1e-5 mm, a row of nodes on the floor between higher ones did
+#: the same in another.  10 nm is far below any print or measurement.
+SNAP_MM = 1e-5
 #: An input that is already buildable is fitted through its nodes to within this (mm):
 #: far below any print or mill, and what a resonant design needs (a 0.35 mm rounding
 #: cost one 15 % of its light).
@@ -152,14 +156,6 @@ class SmoothSurface:
         """Heights on the grid x (nx,), y (ny,) as (ny, nx), mm."""
         X, Y = np.meshgrid(np.asarray(x, np.float64), np.asarray(y, np.float64))
         return self(X, Y)
-
-    def raw_grid(self, x, y) -> np.ndarray:
-        """Unclipped node heights (floors applied, snapped onto nearby clip planes), (ny, nx) mm."""
-        X, Y = np.meshgrid(np.asarray(x, np.float64), np.asarray(y, np.float64))
-        z = self.raw(X, Y)
-        for plane in (self.z_lo, self.z_hi):
-            z = np.where(np.abs(z - plane) < SNAP_MM, plane, z)
-        return z
 
 
 @dataclass(frozen=True)

@@ -178,8 +178,11 @@ def mesh_face(surface, hf: Heightfield, tolerance: float, max_refine: int, sourc
         xf, yf = refine_axis(x, fmax), refine_axis(y, fmax)
         X, Y = xf[lattice[:, 0]], yf[lattice[:, 1]]
         Z = surface.raw(X, Y)
-        for plane in (surface.z_lo, surface.z_hi):
-            Z = np.where(np.abs(Z - plane) < SNAP_MM, plane, Z)
+        for plane, beyond in ((surface.z_lo, -1.0), (surface.z_hi, 1.0)):
+            # a node on or next to a clip plane goes SNAP_MM beyond it, so the plane cuts
+            # the face cleanly: a node exactly on it, its neighbours above, left an edge
+            # of four faces (a valley touching the floor along a grid line)
+            Z = np.where(np.abs(Z - plane) < SNAP_MM, plane + beyond * SNAP_MM, Z)
         v = np.column_stack([X, Y, Z])
         tri_err = triangle_chord_errors(surface, v, faces)
         bad = tri_err > target

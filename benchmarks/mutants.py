@@ -222,7 +222,8 @@ MUTANTS = [
       "KERNEL_BYTES_PER_NODE = 12", tuple(MACHINE), "the up-front memory estimate per grid node 10x too low"),
     # ---- issue 8, the part against its surface; the diffuse optimiser ----------------------
     M("geometry-plateau-rim-censored", "pipeline/geometry/smoothing.py",
-      "    return inside & _has_neighbour(m)", "    return m & _has_neighbour(m)", tuple(GEOMETRY),
+      "            inside &= pad[dy:dy + ny, dx:dx + nx]\n    return inside\n",
+      "            inside &= pad[dy:dy + ny, dx:dx + nx]\n    return m & _has_neighbour(m)\n", tuple(GEOMETRY),
       "the exact fit leaves a plateau's rim free (the spline dives below the floor there)"),
     M("geometry-rim-aimed-at-the-plane", "pipeline/geometry/smoothing.py", "RIM_DIP_MM = 0.05",
       "RIM_DIP_MM = 0.0", tuple(GEOMETRY), "the rim aimed at the clip plane (a tangent spline)"),

@@ -230,15 +230,19 @@ class Portfolio:
 
     # ---- genes and heights ------------------------------------------------------
 
-    def _to_fine(self, genes: np.ndarray) -> np.ndarray:
+    def _to_fine(self, genes: np.ndarray, chromosome=None) -> np.ndarray:
+        """Genes of `chromosome` (default the coarse one; guide gene last, if any) as fine genes."""
+        chromosome = chromosome or self.coarse
         genes = np.asarray(genes, dtype=np.float64)
-        g = self.coarse.size
-        return np.concatenate([self.fine.embed(genes[..., :g], self.coarse), genes[..., g:]], axis=-1)
+        g = chromosome.size
+        return np.concatenate([self.fine.embed(genes[..., :g], chromosome), genes[..., g:]], axis=-1)
 
-    def _to_coarse(self, genes: np.ndarray) -> np.ndarray:
+    def _to_coarse(self, genes: np.ndarray, chromosome=None) -> np.ndarray:
+        """Fine genes truncated to `chromosome`'s terms (default the coarse one), guide gene kept."""
+        chromosome = chromosome or self.coarse
         genes = np.asarray(genes, dtype=np.float64)
         G = self.fine.size
-        return np.concatenate([self.fine.project_to(genes[..., :G], self.coarse), genes[..., G:]], axis=-1)
+        return np.concatenate([self.fine.project_to(genes[..., :G], chromosome), genes[..., G:]], axis=-1)
 
     def guide_bottom(self, genes: np.ndarray, fine: bool = True) -> np.ndarray | None:
         """The guide's bottom (mm) each of genes ``(P, G)`` puts it at, None without the guide gene."""
@@ -403,8 +407,8 @@ class Portfolio:
         lift_base = None
         if self.phase == "refine" and self.diffuse and MIDDLE_SHARE > 0 and self.refine_runs == 0:
             # the middle chromosome, the start's other fine terms (if any) held
-            start = self._to_middle(self.refine_start)
-            lift_base = self.refine_start - self._from_middle(start)
+            start = self._to_coarse(self.refine_start, self.middle)
+            lift_base = self.refine_start - self._to_fine(start, self.middle)
             sigma = MIDDLE_STEP * H / surface_rms(self.middle)
             pop = 2 * (4 + int(3 * np.log(self.middle.size)))
             self.es = CMASearch(start, sigma, popsize=pop,
@@ -466,24 +470,12 @@ class Portfolio:
         screened = len(self.screen_fitness)
         return int(screened + share * max(self.budget - screened, 0))
 
-    def _to_middle(self, genes: np.ndarray) -> np.ndarray:
-        """Fine genes (guide gene last, if any) truncated to the middle chromosome's."""
-        genes = np.asarray(genes, dtype=np.float64)
-        G = self.fine.size
-        return np.concatenate([self.fine.project_to(genes[..., :G], self.middle), genes[..., G:]], axis=-1)
-
-    def _from_middle(self, genes: np.ndarray) -> np.ndarray:
-        """Middle genes (guide gene last, if any) as fine genes, the terms it lacks 0."""
-        genes = np.asarray(genes, dtype=np.float64)
-        g = self.middle.size
-        return np.concatenate([self.fine.embed(genes[..., :g], self.middle), genes[..., g:]], axis=-1)
-
     def _lift(self, es_genes: np.ndarray) -> np.ndarray:
         """The run's genes in its search chromosome: the middle run's in the fine one, else as they are."""
         base = self.run_meta.get("lift_base")
         if base is None:
             return es_genes
-        return self._from_middle(es_genes) + np.asarray(base)
+        return self._to_fine(es_genes, self.middle) + np.asarray(base)
 
     def _tell_run(self, genes, fitness, samples, fine: bool, end: int) -> None:
         es, meta = self.es, self.run_meta

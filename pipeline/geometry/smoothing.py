@@ -444,7 +444,7 @@ def plateau(on_plane: np.ndarray) -> np.ndarray:
     for dy in (0, 1, 2):
         for dx in (0, 1, 2):
             inside &= pad[dy:dy + ny, dx:dx + nx]
-    return inside & _has_neighbour(m)
+    return inside
 
 
 def _has_neighbour(m: np.ndarray) -> np.ndarray:

@@ -3,6 +3,7 @@
     python benchmarks/design_zoo.py --seed 2                  # 24 designs, every method
     python benchmarks/design_zoo.py --seed 2 --methods ours   # only the default optimiser
     python benchmarks/design_zoo.py --seed 2 --shape          # + pipeline shape / verify of ours
+                                                              #   and of the baselines near it
 
 From one seed it draws designs in six families (`FAMILIES`: parallel beam
 with a window sensor where a paraboloid fits -- the antenna-like boxes --,
@@ -23,9 +24,19 @@ Methods (`METHODS`):
 - cma: pycma's CMA-ES on a generic chromosome;
 - ngopt, pso: nevergrad's NGOpt and PSO on a generic chromosome.
 The generic chromosome is what a user would reach for: Legendre polynomials
-of degree < 4 per axis (16 genes), each decoded surface put through the same
-fabrication limits as ours (`FabricationLimits.project`), fitness the
-efficiency on `photons` photons (common within a generation, fresh each).
+of degree < 4 per axis (16 genes), each decoded surface clipped into the
+same buildable height range as ours (`FabricationLimits.project`: floor,
+top, sensor skirts), fitness the efficiency on `photons` photons (common
+within a generation, fresh each).
+
+The generic surfaces are not held to the slope and curvature limits ours
+searches within, so a baseline's surface can be one that the geometry stage refuses
+or has to smooth.  What a user gets is the part: with --shape every
+baseline whose surface comes within `PART_MARGIN` of ours goes through
+`pipeline shape` and `pipeline verify` like ours, and the summary compares
+part with part (a refused surface has no part: 0).  `violation` in each
+method's record is `FabricationLimits.violation` of its surface (0: within
+the limits).
 
 Results go to exports/zoo/SEED/NAME.json (a finished design is not re-run
 unless --force), the table to exports/zoo/SEED/summary.md.  Needs nevergrad
@@ -57,6 +68,10 @@ PHOTONS = 2000
 FINAL_PHOTONS = 100_000
 FINAL_SEED = 90210
 GENERIC_MODES = 4
+#: With --shape, a baseline whose surface efficiency is at least this fraction of ours
+#: is shaped and verified too; further below, its surface's efficiency stands in for
+#: its part (ours' parts came within -0.9 % to +1.7 % of their surfaces, docs/geometry.md).
+PART_MARGIN = 0.97
 
 
 # ---- the zoo ------------------------------------------------------------------------
@@ -271,30 +286,60 @@ def paraboloid_bound(design) -> float | None:
     return float(final_efficiencies(design, zs)[0].max())
 
 
-def shape_and_verify(design, table: dict, out: Path) -> dict:
-    """`pipeline shape` and `pipeline verify` of ours, as a user runs them."""
+def violations(design, zs: np.ndarray) -> np.ndarray:
+    """`FabricationLimits.violation` of each heightfield on the optimiser's grid (0: buildable)."""
+    from pipeline.ga.fabrication import FabricationLimits
+
+    x = np.linspace(0, design.box.width, zs.shape[2])
+    y = np.linspace(0, design.box.depth, zs.shape[1])
+    return FabricationLimits.from_design(design, x, y).violation(zs)
+
+
+def part_value(info: dict | None) -> float | None:
+    """The efficiency of a shaped and verified part; 0 when shape or verify refused it."""
+    if not info:
+        return None
+    if info.get("shape_exit") != 0 or info.get("verify_exit") != 0:
+        return 0.0
+    return info.get("part_efficiency")
+
+
+def shape_and_verify(design, table: dict, out: Path, method: str = "ours") -> dict:
+    """`pipeline shape` and `pipeline verify` of `method`'s surface, as a user runs them.
+
+    Ours is the optimiser's own surface.npz; a baseline's is its saved
+    heights on the optimiser's grid, written to ``out/METHOD/surface.npz``.
+    """
     import subprocess
     import tomllib  # noqa: F401
 
     toml = out / "design.toml"
     toml.write_text(_toml(table), encoding="utf-8")
+    part_dir = out / method
+    if method != "ours":
+        from pipeline.surface_io import Heightfield, save_surface
+
+        z = np.load(out / f"{method}.npy")
+        part_dir.mkdir(parents=True, exist_ok=True)
+        save_surface(part_dir / "surface.npz", Heightfield(np.linspace(0, design.box.width, z.shape[1]),
+                                                            np.linspace(0, design.box.depth, z.shape[0]), z))
     env = {"PYTHONPATH": str(ROOT), "PATH": "/usr/bin:/bin:/usr/local/bin"}
     import os
     env = os.environ | env
     t0 = time.perf_counter()
     shape = subprocess.run([sys.executable, "-m", "pipeline", "shape", str(toml), "--surface",
-                            str(out / "ours" / "surface.npz"), "--out", str(out / "ours")],
+                            str(part_dir / "surface.npz"), "--out", str(part_dir)],
                            capture_output=True, text=True, env=env)
     t1 = time.perf_counter()
     verify = subprocess.run([sys.executable, "-m", "pipeline", "verify", str(toml), "--mesh",
-                             str(out / "ours" / "reflector.stl"), "--photons", "200000", "--json"],
-                            capture_output=True, text=True, env=env)
+                             str(part_dir / "reflector.stl"), "--photons", "200000", "--json"],
+                            capture_output=True, text=True, env=env) if shape.returncode == 0 else None
     t2 = time.perf_counter()
-    info = {"shape_exit": shape.returncode, "verify_exit": verify.returncode,
+    info = {"shape_exit": shape.returncode, "verify_exit": verify.returncode if verify else None,
             "shape_s": t1 - t0, "verify_s": t2 - t1}
     if shape.returncode:
         info["shape_error"] = (shape.stderr or shape.stdout).strip().splitlines()[-1:]
-    geo = out / "ours" / "geometry.json"
+    geo = part_dir / "geometry.json"
     if geo.is_file():
         g = json.loads(geo.read_text())
         info["smoothing_departure_max_mm"] = g["smoothing"]["departure_max_mm"]
@@ -303,7 +348,7 @@ def shape_and_verify(design, table: dict, out: Path) -> dict:
         if "smoothed" in eff:
             info["smoothed_efficiency"] = eff["smoothed"]["efficiency"]
             info["optimised_efficiency"] = eff["optimised"]["efficiency"]
-    if verify.stdout.strip().startswith("{"):
+    if verify is not None and verify.stdout.strip().startswith("{"):
         v = json.loads(verify.stdout)
         info["part_efficiency"] = v.get("efficiency")
         info["verify_failures"] = v.get("failures")
@@ -347,14 +392,26 @@ def run_design(family: str, table: dict, methods, root: Path, force: bool, shape
     names = sorted(results)
     zs = np.stack([np.load(out / f"{m}.npy") for m in names])
     eff, err = final_efficiencies(design, zs)
-    for m, e, s in zip(names, eff, err):
-        results[m] |= {"efficiency": float(e), "stderr": float(s)}
+    viol = violations(design, zs)
+    for m, e, s, v in zip(names, eff, err, viol):
+        results[m] |= {"efficiency": float(e), "stderr": float(s), "violation": float(v)}
     doc = {"family": family, "table": table, "methods": results,
            "paraboloid_bound": done.get("paraboloid_bound", paraboloid_bound(design))}
     if shape and "ours" in results:
         doc["part"] = done.get("part") or shape_and_verify(design, table, out)
-    elif done.get("part"):
-        doc["part"] = done["part"]
+        parts = dict(done.get("baseline_parts", {}))
+        for m in names:
+            if (m != "ours" and m not in parts
+                    and results[m]["efficiency"] >= PART_MARGIN * results["ours"]["efficiency"]):
+                parts[m] = shape_and_verify(design, table, out, m)
+                print(f"  {table['name']} {m}: part {parts[m].get('part_efficiency')}"
+                      f" (shape {parts[m]['shape_exit']}, verify {parts[m]['verify_exit']})",
+                      file=sys.stderr, flush=True)
+        doc["baseline_parts"] = parts
+    else:
+        for key in ("part", "baseline_parts"):
+            if done.get(key):
+                doc[key] = done[key]
     path.write_text(json.dumps(doc, indent=1))
     return doc
 
@@ -388,7 +445,40 @@ def summarize(docs: list[dict]) -> str:
         v = np.array(ratios.get(fam, []))
         if v.size:
             lines.append(f"| {fam} | {v.size} | {np.nanmedian(v):.3f} | {np.nanmin(v):.3f} |")
+    if any(d.get("part") for d in docs):
+        lines += ["", *summarize_parts(docs)]
     return "\n".join(lines) + "\n"
+
+
+def summarize_parts(docs: list[dict]) -> list[str]:
+    """Markdown lines: ours' part against the best baseline's part, per design and per family.
+
+    A baseline shaped and verified counts by its part (0 when refused); one
+    not shaped (its surface below `PART_MARGIN` of ours) by its surface.
+    """
+    lines = ["| design | ours part | best baseline part | ours part / best baseline part"
+             " | baselines shaped: part (surface, violation) |", "|---|---|---|---|---|"]
+    ratios: dict[str, list[float]] = {}
+    for d in docs:
+        ours = part_value(d.get("part"))
+        if ours is None:
+            continue
+        r = {m: v for m, v in d["methods"].items() if "efficiency" in v and m != "ours"}
+        shaped = d.get("baseline_parts", {})
+        value = {m: (part_value(shaped[m]) if m in shaped else v["efficiency"]) for m, v in r.items()}
+        best = max(value, key=value.get)
+        ratio = ours / value[best] if value[best] > 0 else float("inf")
+        ratios.setdefault(d["family"], []).append(ratio)
+        notes = ", ".join(f"{m} {'refused' if part_value(shaped[m]) == 0 else f'{part_value(shaped[m]):.4f}'}"
+                          f" ({r[m]['efficiency']:.4f}, {r[m].get('violation', float('nan')):.2g})"
+                          for m in sorted(shaped)) or "-"
+        lines.append(f"| {d['table']['name']} | {ours:.4f} | {value[best]:.4f} ({best}) | {ratio:.3f} | {notes} |")
+    lines += ["", "| family | designs | median ours part / best baseline part | worst |", "|---|---|---|---|"]
+    for fam in FAMILIES:
+        v = np.array(ratios.get(fam, []))
+        if v.size:
+            lines.append(f"| {fam} | {v.size} | {np.median(v):.3f} | {np.min(v):.3f} |")
+    return lines
 
 
 def main(argv=None) -> int:

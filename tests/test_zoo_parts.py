@@ -1,0 +1,71 @@
+"""The zoo compares parts with parts (benchmarks/design_zoo.py, `summarize_parts`).
+
+A baseline's surface is only clipped into the box, not held to the slope and
+curvature limits ours searches within, so its surface efficiency can belong
+to a shape the geometry stage refuses.  The part comparison must count a
+refused baseline as no part, and a baseline never shaped by its surface.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+@pytest.fixture(scope="module")
+def zoo():
+    spec = importlib.util.spec_from_file_location("design_zoo", ROOT / "benchmarks" / "design_zoo.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def _doc(ours_surface, ours_part, baselines, shaped):
+    methods = {"ours": {"efficiency": ours_surface}}
+    methods |= {m: {"efficiency": e, "violation": 1.0} for m, e in baselines.items()}
+    return {"family": "isotropic-window", "table": {"name": "zoo-isotropic-window-9"}, "methods": methods,
+            "part": {"shape_exit": 0, "verify_exit": 0, "part_efficiency": ours_part},
+            "baseline_parts": shaped}
+
+
+def test_a_refused_baseline_is_no_part_and_an_unshaped_one_counts_by_its_surface(zoo):
+    refused = {"shape_exit": 1, "verify_exit": None}
+    doc = _doc(0.058, 0.057, {"cma": 0.064, "ngopt": 0.052}, {"cma": refused})
+    lines = zoo.summarize_parts([doc])
+    row = next(line for line in lines if line.startswith("| zoo-isotropic-window-9"))
+    # cma's surface (0.064) is above ours, but it has no part: the best part is ngopt's surface
+    assert "0.0520 (ngopt)" in row and "cma refused" in row
+    assert f"| {0.057 / 0.052:.3f} |" in row
+
+
+def test_a_shaped_baseline_counts_by_its_part_not_its_surface(zoo):
+    shaped = {"cma": {"shape_exit": 0, "verify_exit": 0, "part_efficiency": 0.0601}}
+    doc = _doc(0.058, 0.057, {"cma": 0.064, "ngopt": 0.052}, shaped)
+    family = zoo.summarize_parts([doc])[-1]
+    assert family.startswith("| isotropic-window | 1 |")
+    assert f"| {0.057 / 0.0601:.3f} |" in family
+
+
+def test_a_part_failing_verify_is_no_part(zoo):
+    assert zoo.part_value({"shape_exit": 0, "verify_exit": 1, "part_efficiency": 0.9}) == 0.0
+    assert zoo.part_value({"shape_exit": 0, "verify_exit": 0, "part_efficiency": 0.9}) == 0.9
+    assert zoo.part_value(None) is None
+
+
+def test_violations_is_zero_on_a_plane_and_positive_on_a_spike(zoo):
+    from pipeline.design import design_from_dict
+
+    table = {"name": "spike", "box": {"width": 60.0, "depth": 40.0, "height": 20.0},
+             "sensor": {"face": "window", "center": [30.0, 20.0], "size": [6.0, 6.0]},
+             "source": {"kind": "isotropic"}}
+    design = design_from_dict(table, "spike")
+    plane = np.full((1, 32, 32), 10.0)
+    spike = plane.copy()
+    spike[0, 0, 0] = 20.0
+    v = zoo.violations(design, np.concatenate([plane, spike]))
+    assert v[0] == 0.0 and v[1] > 0.0

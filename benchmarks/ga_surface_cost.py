@@ -1,0 +1,82 @@
+"""What a paper-GA population costs the kernel, against planes at the same heights.
+
+    python benchmarks/ga_surface_cost.py [--generations 30] [--design designs/arapuca-isotropic.toml]
+        [--threads 2] [--rounds 3]
+
+Runs the paper's GA (`optimizer = "ga"`: FFT chromosome, every mode of the
+64 x 64 grid, 200 individuals, 2,000 photons) for `--generations`
+generations, then traces its last population on 2,000 photons each, and
+the same number of flat planes at each individual's mean height, on the
+same photons: best of `--rounds`, after a warm-up.  Prints photons/s,
+segments per photon and ns per segment per core for both, and what 1,000
+generations would take at each rate (tracing only).  The difference is the
+heightfield walk: a plane's cells are skipped block by block, a GA
+surface's are walked one by one.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--design", default=str(ROOT / "designs" / "arapuca-isotropic.toml"))
+    ap.add_argument("--generations", type=int, default=30)
+    ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--rounds", type=int, default=3)
+    args = ap.parse_args()
+
+    import numba
+
+    from pipeline.design import load_design
+    from pipeline.ga.run import Problem, optimize
+    from pipeline.trace.kernel import trace_population
+    from pipeline.trace.scene import Scene
+
+    design = load_design(args.design)
+    design = design.replace(ga=dataclasses.replace(
+        design.ga, optimizer="ga", population=200, photons=2000, generations=args.generations,
+        retrace_photons=1000))
+    with tempfile.TemporaryDirectory() as tmp:
+        optimize(design, Path(tmp) / "run")
+        genes = np.load(Path(tmp) / "run" / "checkpoint.npz")["genes"]
+    problem = Problem.from_design(design)
+    zs = problem.heights(genes)
+    planes = np.broadcast_to(zs.mean(axis=(1, 2))[:, None, None], zs.shape).copy()
+    scene = Scene.from_design(design)
+    numba.set_num_threads(args.threads)
+    summary = {"design": design.name, "generations_run": args.generations, "threads": args.threads,
+               "relief_mm_median": float(np.median(zs.max(axis=(1, 2)) - zs.min(axis=(1, 2))))}
+    photons = 2000
+    for name, z in (("ga_population", zs), ("planes", planes)):
+        trace_population(scene, problem.x, problem.y, z[:4], photons, 1, 10)      # compile, warm
+        best = np.inf
+        for _ in range(args.rounds):
+            t = time.perf_counter()
+            res = trace_population(scene, problem.x, problem.y, z, photons, 5, 10)
+            best = min(best, time.perf_counter() - t)
+        n = z.shape[0] * photons
+        row = {"seconds": round(best, 3), "photons_per_s": round(n / best),
+               "segments_per_photon": round(res.segments / n, 1),
+               "ns_per_segment_per_core": round(best / res.segments * 1e9 * args.threads, 1),
+               "projected_1000_generations_min": round(1000 * best / 60, 1)}
+        summary[name] = row
+        print(f"{name}: " + ", ".join(f"{k} {v}" for k, v in row.items()))
+    print(json.dumps(summary, indent=2))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

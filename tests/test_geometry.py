@@ -545,3 +545,31 @@ def test_a_zoo_part_with_floor_plateaus_exports_a_watertight_stl(tmp_path, surfa
     assert info["smoothing"]["exact"]
     mesh = trimesh.load(tmp_path / "reflector.stl")
     assert mesh.is_watertight and len(mesh.split(only_watertight=False)) == 1
+
+
+#: A zoo optimum (seed 3) with a third of it on the top clip plane, as the STEP broke it.
+ZOO_TOP_PLATEAU = {
+    "box": {"width": 133.44064523084904, "depth": 131.1208744122388, "height": 29.458427787398442},
+    "sensor": {"face": "window", "center": [33.881953291956336, 70.6153331319245],
+               "size": [9.373302936185176, 9.373302936185176]},
+    "source": {"kind": "isotropic"},
+    "optics": {"max_reflections": 50, "reflectivity": {
+        "reflector": 0.9051882527726626, "walls": 0.9679884167224071, "window": 0.9368281835139081}}}
+
+
+def test_a_zoo_part_with_a_plateau_on_the_top_exports_one_step_solid(tmp_path):
+    """The fit over a plateau on the wall-top plane touches that plane; with the STEP's
+    region above the wall top starting exactly there, the last boolean came out empty
+    ("STEP: 0 solids") and `pipeline shape` refused the optimiser's own result."""
+    from pipeline.surface_io import load_surface
+
+    design = design_from_dict({"name": "zoo3-isotropic-window-1", **ZOO_TOP_PLATEAU,
+                               "geometry": {"efficiency_photons": 0},
+                               "export": {"gdml": False, "threemf": False}})
+    b = design.box
+    hf = load_surface(Path(__file__).parent / "data" / "zoo3-isotropic-window-1.npz", b.width, b.depth, b.height)
+    assert np.mean(hf.z >= b.height - 1e-9) > 0.3                     # a plateau on the top
+    info = shape(design, hf, tmp_path)
+    assert info["smoothing"]["exact"]
+    assert info["step"]["reimported"]["solids"] == 1
+    assert abs(info["step"]["volume_vs_stl_rel"]) < 1e-3

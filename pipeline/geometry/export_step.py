@@ -22,8 +22,9 @@ from pipeline.geometry.features import Layout
 
 log = logging.getLogger(__name__)
 
-#: How far below the floor the STEP's clip plane sits (mm): far above OCC's 1e-7 mm
-#: tolerance, far below any printer's or mill's resolution.
+#: How far below the floor (and above the wall top, where the face reaches it) the
+#: STEP's clip planes sit (mm): far above OCC's 1e-7 mm tolerance, far below any
+#: printer's or mill's resolution.
 CLIP_GAP = 1e-3
 #: OCP booleans may use every core (they are the slow part of the STEP export).
 _PARALLEL = True
@@ -149,8 +150,16 @@ def build_step_solid(layout: Layout, face, back):
         # boolean drop a third of the part (xarapuca-cell, plane at 6.97 mm: -32.8 %)
         column = _op("common", column, _box(-1, W + 1, -1, D + 1, face.z_lo - CLIP_GAP, z_big + 2),
                      "clip below")
+    # The region above the wall top: its bottom face at the wall top z = z_hi, unless the
+    # fit reaches that plane (a plateau on the top clip: its rim aimed beyond it, its
+    # inside free), where a box face on a spline that touches it made the last common
+    # come out empty ("0 solids"; a zoo surface, a third of it on the top): then it sits
+    # CLIP_GAP above, as the floor's clip sits below.
+    bottom = L.flange_bottom
+    if face.spline(xs, ys).max() >= face.z_hi - CLIP_GAP:
+        bottom += CLIP_GAP
     above = _op("fuse", column, _box(L.outline[0] - 1, L.outline[1] + 1, L.outline[2] - 1,
-                                      L.outline[3] + 1, L.flange_bottom, z_big + 1), "above")
+                                      L.outline[3] + 1, bottom, z_big + 1), "above")
     if L.back == "flat":
         keep = _box(*L.outline, L.z_low - 1, L.z_top)
     else:

@@ -240,6 +240,13 @@ MUTANTS = [
       "        if tops:\n            return max(tops, key=lambda i: self.cand_genes[i][0])",
       "        if False:\n            return max(tops, key=lambda i: self.cand_genes[i][0])",
       ("tests/test_portfolio.py",), "the final race's incumbent is the best-estimated plane again"),
+    M("step-top-clip-on-the-plane", "pipeline/geometry/export_step.py",
+      "        bottom += CLIP_GAP", "        bottom += 0.0", tuple(GEOMETRY),
+      "the STEP's region above the wall top starts on the plane a top plateau's face touches"),
+    M("zoo-refused-baseline-counts-its-surface", "benchmarks/design_zoo.py",
+      "        return 0.0\n    return info.get(\"part_efficiency\")",
+      "        return None\n    return info.get(\"part_efficiency\")", ("tests/test_zoo_parts.py",),
+      "the zoo's part comparison counts a refused baseline by its surface"),
 ]
 
 

@@ -143,8 +143,8 @@ def build_step_solid(layout: Layout, face, back):
         "poles": [s_face.NbUPoles(), s_face.NbVPoles()],
         "departure_max_mm": surface_departure(s_face, face.spline.ev, 0.0, W, 0.0, D, 64)}}
     column = _prism(s_face, 0.0, W, 0.0, D, depth)
-    xs, ys = np.linspace(0, W, 257), np.linspace(0, D, 257)
-    if face.spline(xs, ys).min() < face.z_lo:
+    sampled = face.spline(np.linspace(0, W, 257), np.linspace(0, D, 257))
+    if sampled.min() < face.z_lo:
         # the clip plane sits CLIP_GAP below z_lo: where the fit lies *on* the floor plane
         # (a plane result, its skirts raised) a box face coplanar with the spline made the
         # boolean drop a third of the part (xarapuca-cell, plane at 6.97 mm: -32.8 %)
@@ -156,7 +156,7 @@ def build_step_solid(layout: Layout, face, back):
     # come out empty ("0 solids"; a zoo surface, a third of it on the top): then it sits
     # CLIP_GAP above, as the floor's clip sits below.
     bottom = L.flange_bottom
-    if face.spline(xs, ys).max() >= face.z_hi - CLIP_GAP:
+    if sampled.max() >= face.z_hi - CLIP_GAP:
         bottom += CLIP_GAP
     above = _op("fuse", column, _box(L.outline[0] - 1, L.outline[1] + 1, L.outline[2] - 1,
                                       L.outline[3] + 1, bottom, z_big + 1), "above")

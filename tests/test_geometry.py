@@ -521,6 +521,16 @@ ZOO_PARTS = {
 }
 
 
+def _zoo_part(surface: str, table: dict, step: bool):
+    """A zoo design (`table`, no optimiser sections) and its optimum tests/data/`surface`."""
+    from pipeline.surface_io import load_surface
+
+    design = design_from_dict({"name": surface[:-4], **table, "geometry": {"efficiency_photons": 0},
+                               "export": {"step": step, "gdml": False, "threemf": False}})
+    b = design.box
+    return design, load_surface(Path(__file__).parent / "data" / surface, b.width, b.depth, b.height)
+
+
 @pytest.mark.parametrize("surface", sorted(ZOO_PARTS))
 def test_a_zoo_part_with_floor_plateaus_exports_a_watertight_stl(tmp_path, surface):
     """Zoo optima with plateaus on the floor: the STL `pipeline verify` reads must be closed.
@@ -533,13 +543,7 @@ def test_a_zoo_part_with_floor_plateaus_exports_a_watertight_stl(tmp_path, surfa
     """
     import trimesh
 
-    from pipeline.surface_io import load_surface
-
-    design = design_from_dict({"name": surface[:-4], **ZOO_PARTS[surface],
-                               "geometry": {"efficiency_photons": 0},
-                               "export": {"step": False, "gdml": False, "threemf": False}})
-    b = design.box
-    hf = load_surface(Path(__file__).parent / "data" / surface, b.width, b.depth, b.height)
+    design, hf = _zoo_part(surface, ZOO_PARTS[surface], step=False)
     assert np.mean(hf.z <= hf.z.min() + 1e-9) > 0.1                   # plateaus on the floor
     info = shape(design, hf, tmp_path)
     assert info["smoothing"]["exact"]
@@ -561,14 +565,8 @@ def test_a_zoo_part_with_a_plateau_on_the_top_exports_one_step_solid(tmp_path):
     """The fit over a plateau on the wall-top plane touches that plane; with the STEP's
     region above the wall top starting exactly there, the last boolean came out empty
     ("STEP: 0 solids") and `pipeline shape` refused the optimiser's own result."""
-    from pipeline.surface_io import load_surface
-
-    design = design_from_dict({"name": "zoo3-isotropic-window-1", **ZOO_TOP_PLATEAU,
-                               "geometry": {"efficiency_photons": 0},
-                               "export": {"gdml": False, "threemf": False}})
-    b = design.box
-    hf = load_surface(Path(__file__).parent / "data" / "zoo3-isotropic-window-1.npz", b.width, b.depth, b.height)
-    assert np.mean(hf.z >= b.height - 1e-9) > 0.3                     # a plateau on the top
+    design, hf = _zoo_part("zoo3-isotropic-window-1.npz", ZOO_TOP_PLATEAU, step=True)
+    assert np.mean(hf.z >= design.box.height - 1e-9) > 0.3            # a plateau on the top
     info = shape(design, hf, tmp_path)
     assert info["smoothing"]["exact"]
     assert info["step"]["reimported"]["solids"] == 1

@@ -12,6 +12,14 @@ segments per photon and ns per segment per core for both, and what 1,000
 generations would take at each rate (tracing only).  The difference is the
 heightfield walk: a plane's cells are skipped block by block, a GA
 surface's are walked one by one.
+
+Then whether racing could save photons: the population is traced on 8,000
+common photons in 40 batches of 200, and after each of 200, 400, 600 and
+1,000 photons every individual is tested against the one at the survival
+cut (the 60th of 200) on the same photons, paired batch by batch (the
+spread of the batch differences over the first 10 batches, as a
+sequential test would estimate it): `decided_out` counts those more than 3
+paired standard errors below it, whose remaining photons a race would save.
 """
 
 from __future__ import annotations
@@ -74,8 +82,34 @@ def main() -> int:
                "projected_1000_generations_min": round(1000 * best / 60, 1)}
         summary[name] = row
         print(f"{name}: " + ", ".join(f"{k} {v}" for k, v in row.items()))
+    summary["race"] = race(scene, problem, zs)
     print(json.dumps(summary, indent=2))
     return 0
+
+
+def race(scene, problem, zs: np.ndarray, survival: float = 0.3) -> list[dict]:
+    """How many individuals a paired sequential test would drop early, and the photons it saves."""
+    from pipeline.trace.kernel import trace_population
+
+    batches, per_batch, full = 40, 200, 10                  # 10 batches: one 2,000-photon evaluation
+    d = trace_population(scene, problem.x, problem.y, zs, batches * per_batch, 9, batches).detected_by_batch
+    d = np.asarray(d, dtype=np.float64)
+    P = d.shape[0]
+    keep = int(survival * P)
+    survivors = set(np.argsort(-d[:, :full].mean(axis=1))[:keep].tolist())
+    rows = []
+    for k in (1, 2, 3, 5):
+        cut = int(np.argsort(-d[:, :k].mean(axis=1))[keep - 1])
+        spread = (d[:, :full] - d[cut, :full]).std(axis=1, ddof=1)
+        z = (d[:, :k] - d[cut, :k]).mean(axis=1) / np.maximum(spread / np.sqrt(k), 1e-12)
+        out = np.nonzero(z < -3.0)[0]
+        rows.append({"photons": k * per_batch, "decided_out": int(out.size),
+                     "of_them_survivors": sum(int(i) in survivors for i in out),
+                     "photons_saved": round(out.size * (full - k) / (full * P), 4)})
+        print(f"race after {k * per_batch} photons: {out.size} of {P} decided out "
+              f"({rows[-1]['of_them_survivors']} of them survivors at 2,000), "
+              f"{100 * rows[-1]['photons_saved']:.1f} % of the photons saved")
+    return rows
 
 
 if __name__ == "__main__":

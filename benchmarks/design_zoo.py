@@ -36,7 +36,11 @@ baseline whose surface comes within `PART_MARGIN` of ours goes through
 `pipeline shape` and `pipeline verify` like ours, and the summary compares
 part with part (a refused surface has no part: 0).  `violation` in each
 method's record is `FabricationLimits.violation` of its surface (0: within
-the limits).
+the limits).  Each part's record also holds `face`: its optical face read
+back from the STL on the optimiser's grid and measured against the same
+limits (`pipeline.verify.face`), since `pipeline shape` smooths a surface
+from elsewhere only to its departure bounds; a last table compares the
+parts with every part held to those limits (`summarize_within_limits`).
 
 Results go to exports/zoo/SEED/NAME.json (a finished design is not re-run
 unless --force), the table to exports/zoo/SEED/summary.md.  Needs nevergrad
@@ -352,7 +356,27 @@ def shape_and_verify(design, table: dict, out: Path, method: str = "ours") -> di
         v = json.loads(verify.stdout)
         info["part_efficiency"] = v.get("efficiency")
         info["verify_failures"] = v.get("failures")
+    if shape.returncode == 0:
+        info["face"] = part_face(design, part_dir / "reflector.stl")
     return info
+
+
+def part_face(design, stl: Path) -> dict:
+    """The part's optical face against the fabrication limits ours is held to (`pipeline.verify.face`)."""
+    from pipeline.trace.mesh_io import load_reflector_mesh
+    from pipeline.verify.face import face_limits, optical_face
+
+    face = optical_face(load_reflector_mesh(stl), design.box.width, design.box.depth,
+                        design.surface.nx, design.surface.ny)
+    return face_limits(design, face)
+
+
+def within_limits(info: dict | None) -> float | None:
+    """`part_value`, and 0 for a part whose face breaks the slope or curvature limits."""
+    value = part_value(info)
+    if value and info.get("face", {}).get("violation", 0.0) > 0:
+        return 0.0
+    return value
 
 
 def _toml(table: dict) -> str:
@@ -407,6 +431,11 @@ def run_design(family: str, table: dict, methods, root: Path, force: bool, shape
                 print(f"  {table['name']} {m}: part {parts[m].get('part_efficiency')}"
                       f" (shape {parts[m]['shape_exit']}, verify {parts[m]['verify_exit']})",
                       file=sys.stderr, flush=True)
+        # parts shaped before the face was measured: measure it on the STL they left
+        for m, info in [("ours", doc["part"]), *parts.items()]:
+            stl = out / m / "reflector.stl"
+            if info.get("shape_exit") == 0 and "face" not in info and stl.is_file():
+                info["face"] = part_face(design, stl)
         doc["baseline_parts"] = parts
     else:
         for key in ("part", "baseline_parts"):
@@ -474,6 +503,54 @@ def summarize_parts(docs: list[dict]) -> list[str]:
                           for m in sorted(shaped)) or "-"
         lines.append(f"| {d['table']['name']} | {ours:.4f} | {value[best]:.4f} ({best}) | {ratio:.3f} | {notes} |")
     lines += ["", "| family | designs | median ours part / best baseline part | worst |", "|---|---|---|---|"]
+    for fam in FAMILIES:
+        v = np.array(ratios.get(fam, []))
+        if v.size:
+            lines.append(f"| {fam} | {v.size} | {np.median(v):.3f} | {np.min(v):.3f} |")
+    within = summarize_within_limits(docs)
+    return lines + (["", *within] if within else [])
+
+
+def summarize_within_limits(docs: list[dict]) -> list[str]:
+    """Markdown lines: the same comparison with every part held to the limits ours is held to.
+
+    The geometry stage smooths a surface from elsewhere only to its departure
+    bounds, so a baseline's part can be steeper than `max_slope` or tighter
+    than `min_radius`, measured on its face (`part_face`): such a part counts
+    0 here, as ours would.  A baseline not shaped counts by its surface, as
+    in `summarize_parts`, whatever its violation: its surface is below ours
+    by `PART_MARGIN`, so that can only understate ours' lead.
+    """
+    if not any("face" in (d.get("part") or {}) for d in docs):
+        return []
+    lines = ["| design | ours part (slope deg, radius mm) | best baseline part within the limits"
+             " | ratio | baseline parts outside the limits: part (slope deg, radius mm) |",
+             "|---|---|---|---|---|"]
+    ratios: dict[str, list[float]] = {}
+    for d in docs:
+        ours = within_limits(d.get("part"))
+        if ours is None or "face" not in d["part"]:
+            continue
+        shaped = d.get("baseline_parts", {})
+        value = {}
+        for m, v in d["methods"].items():
+            if m == "ours" or "efficiency" not in v:
+                continue
+            value[m] = within_limits(shaped[m]) if m in shaped else v["efficiency"]
+        best = max(value, key=value.get)
+        ratio = ours / value[best] if value[best] > 0 else float("inf")
+        ratios.setdefault(d["family"], []).append(ratio)
+
+        def face(info):
+            f = info["face"]
+            radius = "-" if f["min_radius_mm"] is None else f"{f['min_radius_mm']:.2g}"
+            return f"{f['max_slope_deg']:.0f}, {radius}"
+        outside = ", ".join(f"{m} {part_value(i):.4f} ({face(i)})" for m, i in sorted(shaped.items())
+                            if part_value(i) and "face" in i and i["face"]["violation"] > 0) or "-"
+        lines.append(f"| {d['table']['name']} | {part_value(d['part']):.4f} ({face(d['part'])})"
+                     f"{'' if ours else ' outside'} | {value[best]:.4f} ({best}) | {ratio:.3f} | {outside} |")
+    lines += ["", "| family | designs | median ours part / best baseline part, within the limits | worst |",
+              "|---|---|---|---|"]
     for fam in FAMILIES:
         v = np.array(ratios.get(fam, []))
         if v.size:

@@ -15,7 +15,8 @@ Prints one line per design and a summary; writes OUT/part_fidelity.json.
 
 Where the part and its surface differ, `--face-grid N` (default 256; 0: off)
 says whether it is their shapes or the two engines: the part's optical face
-(the lowest hit of a vertical ray up through the window, Embree) is sampled
+(the lowest hit of a vertical ray up through the window,
+`pipeline.verify.face.optical_face`) is sampled
 on an N x N grid and traced by the kernel on the same photons (and
 compared with the kernel's triangles there: `face_departure_max_mm`, the
 share of the window where they part by more than 0.05 mm).  `geometry`
@@ -40,31 +41,12 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from pipeline.surface_io import Heightfield  # noqa: E402
+from pipeline.verify.face import optical_face  # noqa: E402
 
 
 def _pipeline(args: list[str]) -> subprocess.CompletedProcess:
     env = dict(os.environ, PYTHONPATH=str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""))
     return subprocess.run([sys.executable, "-m", "pipeline", *args], capture_output=True, text=True, env=env)
-
-
-def optical_face(stl: Path, width: float, depth: float, n: int) -> Heightfield:
-    """The part's optical face on an n x n grid: the lowest hit of a ray up from below the window."""
-    import trimesh
-    from trimesh.ray.ray_pyembree import RayMeshIntersector
-
-    mesh = trimesh.load(stl, force="mesh")
-    x, y = np.linspace(0.0, width, n), np.linspace(0.0, depth, n)
-    X, Y = np.meshgrid(x, y)
-    inset = 1e-4 * max(width, depth)       # a ray exactly on the wall plane may slip past the edge
-    origins = np.column_stack([np.clip(X.ravel(), inset, width - inset),
-                               np.clip(Y.ravel(), inset, depth - inset), np.full(X.size, -1.0)])
-    dirs = np.tile([0.0, 0.0, 1.0], (X.size, 1))
-    locs, idx, _ = RayMeshIntersector(mesh).intersects_location(origins, dirs, multiple_hits=True)
-    z = np.full(X.size, np.inf)
-    np.minimum.at(z, idx, locs[:, 2])
-    if not np.isfinite(z).all():
-        raise ValueError(f"{stl}: {int(np.sum(~np.isfinite(z)))} rays up through the window miss the part")
-    return Heightfield(x, y, z.reshape(X.shape))
 
 
 def triangles_at(hf: Heightfield, x: np.ndarray, y: np.ndarray) -> np.ndarray:
@@ -110,7 +92,7 @@ def traced(toml: str, surface: Path, part_stl: Path, face_grid: int, photons: in
     row["part_over_surface"] = row["part"] / row["surface"] - 1.0
     row["part_over_surface_se"] = _paired(detected["surface"], detected["part"])["rel_se"]
     if face_grid:
-        face = optical_face(part_stl, box.width, box.depth, face_grid)
+        face = optical_face(load_reflector_mesh(part_stl), box.width, box.depth, face_grid)
         detected["face"] = kernel.photon_fates(scene, face, photons, seed)[0] >= DETECTED
         row["face"] = float(detected["face"].mean())
         gap = face.z - triangles_at(hf, face.x, face.y)

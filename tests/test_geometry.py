@@ -109,6 +109,27 @@ def test_paraboloid_shell_volume():
     assert part.info["thickness"]["min_measured_mm"] >= 0.99 * t
 
 
+def test_the_face_is_measured_against_the_limits_and_a_steeper_one_reported(caplog):
+    import logging
+
+    # the paraboloid: slope 2 k x, radius of curvature >= 1 / (2 k) = 50 mm; measured between
+    # nodes, its steepest is the last cell's mean, 2 k (W / 2 - h / 2) (16.0 degrees)
+    limits = build_part(small_design(), paraboloid()).info["optical_face_limits"]
+    assert limits["within_limits"] is True and limits["violation"] == 0.0
+    h = W / (N - 1)
+    assert limits["max_slope_deg"] == pytest.approx(np.degrees(np.arctan(0.02 * (W / 2 - h / 2))), abs=0.1)
+    assert limits["min_radius_mm"] > 45.0
+    assert (limits["max_slope_limit_deg"], limits["min_radius_limit_mm"], limits["grid"]) == (50.0, 2.0, [N, N])
+    # a ridge falling at 70 degrees across the middle (a user's surface, not the optimiser's): it is
+    # smoothed only to the departure bounds, so the part stays steep, and says so
+    ridge = Heightfield.from_function(W, D, N, N, lambda X, Y: np.clip(
+        5.0 + np.tan(np.radians(70.0)) * (W / 2 - X), 1.0, 9.5))
+    with caplog.at_level(logging.WARNING, logger="pipeline.geometry.stage"):
+        limits = build_part(small_design(), ridge).info["optical_face_limits"]
+    assert limits["within_limits"] is False and limits["max_slope_deg"] > 55.0
+    assert "outside the fabrication limits" in caplog.text
+
+
 def test_smoothing_departure_within_tolerance():
     rng = np.random.default_rng(3)
     base = paraboloid(32)
@@ -160,7 +181,8 @@ def test_geometry_json(exported):
     on_disk = json.loads((out / "geometry.json").read_text())
     assert on_disk == json.loads(json.dumps(info))
     for key in ("volume_mm3", "bounding_box_mm", "thickness", "features", "smoothing", "print_copy",
-                "triangles", "versions", "step", "files", "optical_face_departure", "efficiency"):
+                "triangles", "versions", "step", "files", "optical_face_departure", "optical_face_limits",
+                "efficiency"):
         assert key in on_disk
     assert [h["diameter_mm"] for h in on_disk["features"]["holes"]] == [3.4] * 4
     assert on_disk["smoothing"]["departure_max_mm"] <= design.geometry.smoothing_tolerance

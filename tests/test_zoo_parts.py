@@ -51,6 +51,24 @@ def test_a_shaped_baseline_counts_by_its_part_not_its_surface(zoo):
     assert f"| {0.057 / 0.0601:.3f} |" in family
 
 
+def test_held_to_the_limits_a_steeper_baseline_part_is_no_part_and_so_is_an_unbuildable_surface(zoo):
+    within = {"max_slope_deg": 48.0, "min_radius_mm": 3.0, "violation": 0.0}
+    steep = {"max_slope_deg": 64.0, "min_radius_mm": 2.5, "violation": 0.8}
+    shaped = {"cma": {"shape_exit": 0, "verify_exit": 0, "part_efficiency": 0.0721, "face": steep}}
+    doc = _doc(0.071, 0.0702, {"cma": 0.0761, "ngopt": 0.069}, shaped)
+    doc["part"]["face"] = within
+    # as shaped, cma's steeper part (0.0721) is the best; held to the limits it is no part, and
+    # ngopt's surface (not shaped: below ours) is the best
+    as_shaped = next(line for line in zoo.summarize_parts([doc]) if line.startswith("| isotropic-window | 1 |"))
+    assert f"| {0.0702 / 0.0721:.3f} |" in as_shaped
+    lines = zoo.summarize_within_limits([doc])
+    row = next(line for line in lines if line.startswith("| zoo-isotropic-window-9"))
+    assert "0.0690 (ngopt)" in row and f"| {0.0702 / 0.069:.3f} |" in row and "cma 0.0721 (64, 2.5)" in row
+    assert lines[-1].startswith("| isotropic-window | 1 |")
+    assert zoo.within_limits(shaped["cma"]) == 0.0
+    assert zoo.within_limits(doc["part"]) == 0.0702
+
+
 def test_a_part_failing_verify_is_no_part(zoo):
     assert zoo.part_value({"shape_exit": 0, "verify_exit": 1, "part_efficiency": 0.9}) == 0.0
     assert zoo.part_value({"shape_exit": 0, "verify_exit": 0, "part_efficiency": 0.9}) == 0.9

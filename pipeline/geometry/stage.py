@@ -252,8 +252,30 @@ def build_part(design, hf: Heightfield, source: str = "<surface>") -> Part:
                                                     design.ga.seed)
     info["optical_face_departure"]["chord_error_estimate_mm"] = face.chord_error
     info["mesh_grid"] = face.summary()
+    info["optical_face_limits"] = _face_limits(design, sm.surface, hf)
     timings["checks_s"] = time.perf_counter() - t0
     return Part(mesh, manifold, sm, layout, face, back, (hf.x, hf.y), info, timings)
+
+
+def _face_limits(design, surface, hf: Heightfield) -> dict:
+    """The fitted face at the grid nodes against max_slope and min_radius (a report, not a check).
+
+    The optimiser's surfaces are within both by construction and are fitted
+    through their nodes; a surface from elsewhere is smoothed only to the
+    departure bounds (and max_slope at the walls), so its face may be steeper
+    or tighter than the limits say a printer or a ball-end mill can make.
+    """
+    from pipeline.verify.face import limits_record
+
+    X, Y = np.meshgrid(hf.x, hf.y)
+    record = limits_record(design, Heightfield(hf.x, hf.y, surface(X, Y)))
+    if not record["within_limits"]:
+        radius = record["min_radius_mm"]
+        log.warning("the optical face is outside the fabrication limits: steepest %.1f degrees "
+                    "(max_slope %g), tightest radius %s mm (min_radius %g)", record["max_slope_deg"],
+                    design.geometry.max_slope, "-" if radius is None else f"{radius:.2f}",
+                    design.geometry.min_radius)
+    return record
 
 
 def _thickness(g, surface, layout, W, D, back, xb, yb, z_face_max: float) -> dict:
@@ -373,6 +395,7 @@ def shape(design, hf: Heightfield, out_dir, source: str = "<surface>") -> dict:
         "lip_engagement_mm": _lip_engagement(part),
         "smoothing": part.smoothing.summary(),
         "optical_face_departure": part.info["optical_face_departure"],
+        "optical_face_limits": part.info["optical_face_limits"],
         "mesh_grid": part.info["mesh_grid"],
         "print_copy": {"file": FILES["print_stl"] if ex.print_stl else None,
                        "transform": T.tolist(), "maps": "box frame -> print frame (column vectors)",

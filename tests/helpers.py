@@ -112,3 +112,15 @@ kind = "parallel"
 def small_cell(name: str) -> str:
     """SMALL_CELL named `name` (a design file's text)."""
     return SMALL_CELL.format(name=name)
+
+
+def benchmark_module(name: str):
+    """A script of benchmarks/ imported as a module (the scripts are not a package)."""
+    import importlib.util
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[1] / "benchmarks" / f"{name}.py"
+    spec = importlib.util.spec_from_file_location(name, path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module

@@ -9,9 +9,6 @@ into the part's shape and the engines, with paired standard errors
 
 from __future__ import annotations
 
-import importlib.util
-from pathlib import Path
-
 import numpy as np
 import pytest
 import trimesh
@@ -20,15 +17,12 @@ from pipeline.design import design_from_dict
 from pipeline.surface_io import Heightfield
 from pipeline.verify.face import face_limits, optical_face
 
-ROOT = Path(__file__).resolve().parents[1]
+from helpers import benchmark_module
 
 
 @pytest.fixture(scope="module")
 def fidelity():
-    spec = importlib.util.spec_from_file_location("part_fidelity", ROOT / "benchmarks" / "part_fidelity.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    return benchmark_module("part_fidelity")
 
 
 def test_the_optical_face_is_the_lowest_face_over_every_node_up_to_the_walls(tmp_path):

@@ -8,21 +8,15 @@ refused baseline as no part, and a baseline never shaped by its surface.
 
 from __future__ import annotations
 
-import importlib.util
-from pathlib import Path
-
 import numpy as np
 import pytest
 
-ROOT = Path(__file__).resolve().parents[1]
+from helpers import benchmark_module
 
 
 @pytest.fixture(scope="module")
 def zoo():
-    spec = importlib.util.spec_from_file_location("design_zoo", ROOT / "benchmarks" / "design_zoo.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    return benchmark_module("design_zoo")
 
 
 def _doc(ours_surface, ours_part, baselines, shaped):

@@ -32,14 +32,15 @@ class GeometrySettings:
         "(reached where the optimiser clipped its surface or jumped steeply: the creases smoothing rounds)")
     max_slope: float = setting(
         50.0, in_range(1.0, 89.0),
-        "steepest the smoothed optical face may be, degrees from horizontal: steeper faces make blades "
-        "thinner than min_wall where they meet the walls or each other (wins over the departure bounds, "
-        "reported)")
+        "steepest the optical face may be, degrees from horizontal: steeper faces make blades thinner "
+        "than min_wall where they meet the walls or each other. The optimiser holds its whole face to "
+        "it; smoothing a surface from elsewhere enforces it at the walls (wins over the departure "
+        "bounds, reported), and geometry.json's optical_face_limits reports a face steeper elsewhere")
     min_radius: float = setting(
         2.0, non_negative,
         "smallest radius of curvature of the optical face, mm (a ball-end mill's radius; 0: no limit): "
-        "the optimiser proposes nothing tighter, and a surface within this and max_slope is fitted "
-        "exactly instead of smoothed")
+        "the optimiser proposes nothing tighter, a surface within this and max_slope is fitted "
+        "exactly instead of smoothed, and geometry.json's optical_face_limits reports a tighter face")
     sensor_clearance: float = setting(
         1.0, non_negative,
         "in front of a wall sensor, over its span widened by this and this deep into the box, the "

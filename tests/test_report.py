@@ -61,6 +61,7 @@ def test_report_cli_writes_every_figure(run_dir, capsys):
         assert f"({name})" in text
     assert "verification | PASS" in text
     assert "## Verification checks" in text and "min_wall" in text
+    assert "| optical face against the fabrication limits | within: steepest" in text
 
 
 def test_missing_inputs_are_skipped_with_a_note(run_dir, tmp_path):

@@ -197,6 +197,15 @@ def render(design, run: RunFiles, made: dict, stats: dict, notes: list) -> str:
         if "departure_max_mm" in sm:
             L.append(f"| smoothing departure | max {_fmt(sm['departure_max_mm'], 3)} mm, "
                      f"rms {_fmt(sm.get('departure_rms_mm'), 3)} mm |")
+        lim = g.get("optical_face_limits") or {}
+        if "within_limits" in lim:
+            # a surface from elsewhere is smoothed only to its departure bounds: say if the part
+            # is steeper or tighter than the printer or the mill the design declares
+            radius = lim.get("min_radius_mm")
+            L.append(f"| optical face against the fabrication limits | "
+                     f"{'within' if lim['within_limits'] else '**outside**'}: steepest "
+                     f"{_fmt(lim['max_slope_deg'], 3)} deg (max_slope {_fmt(lim['max_slope_limit_deg'])}), "
+                     f"tightest radius {_fmt(radius, 3)} mm (min_radius {_fmt(lim['min_radius_limit_mm'])}) |")
     v = run.verify
     if v:
         from pipeline.verdict import describe, summarise

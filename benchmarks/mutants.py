@@ -247,6 +247,17 @@ MUTANTS = [
       "        return 0.0\n    return info.get(\"part_efficiency\")",
       "        return None\n    return info.get(\"part_efficiency\")", ("tests/test_zoo_parts.py",),
       "the zoo's part comparison counts a refused baseline by its surface"),
+    M("face-limits-no-clip-snap", "pipeline/verify/face.py",
+      "ON_PLANE_MM = 1e-3", "ON_PLANE_MM = 0.0", ("tests/test_part_fidelity.py",),
+      "a float32 node a few micrometres off the floor counts the clip's crease as a tight curve"),
+    M("zoo-within-limits-ignores-the-face", "benchmarks/design_zoo.py",
+      '    if value and info.get("face", {}).get("violation", 0.0) > 0:',
+      '    if value and info.get("face", {}).get("violation", 0.0) > 1e9:', ("tests/test_zoo_parts.py",),
+      "the zoo's within-the-limits comparison counts a part steeper than max_slope"),
+    M("geometry-face-limits-always-within", "pipeline/verify/face.py",
+      '    record["within_limits"] = record["violation"] == 0.0',
+      '    record["within_limits"] = True', ("tests/test_geometry.py",),
+      "geometry.json says a 70-degree ridge is within the fabrication limits"),
 ]
 
 

@@ -104,8 +104,10 @@ def test_face_limits_measure_the_slope_and_the_radius_of_a_known_face():
 
 
 def test_a_node_a_few_micrometres_off_a_clip_plane_is_on_it():
-    # a float32 mesh gives the floor back a few um high: the crease where a 45-degree flank
-    # meets it must not count as a curve of radius (1 + 0.5^2)^1.5 = 1.4 mm (nodes 1 mm apart)
+    # a float32 mesh gives the floor back up to a few um high, node by node: the crease where a
+    # 45-degree flank meets it must not count as a curve of radius (1 + 0.5^2)^1.5 = 1.4 mm
+    # (nodes 1 mm apart)
     face = _face(lambda X, Y: np.clip(0.4 + 1.0 * np.maximum(X - 30.0, 0.0), 0.4, 20.0))
-    face.z[face.z <= 0.4] += 4e-6
+    floor = face.z <= 0.4
+    face.z[floor] += np.random.default_rng(5).uniform(0.0, 4e-6, int(floor.sum()))
     assert face_limits(_design(), face)["violation"] == 0.0

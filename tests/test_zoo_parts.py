@@ -45,7 +45,7 @@ def test_a_shaped_baseline_counts_by_its_part_not_its_surface(zoo):
     assert f"| {0.057 / 0.0601:.3f} |" in family
 
 
-def test_held_to_the_limits_a_steeper_baseline_part_is_no_part_and_so_is_an_unbuildable_surface(zoo):
+def test_held_to_the_limits_a_steeper_baseline_part_is_no_part_and_an_unshaped_one_counts_by_its_surface(zoo):
     within = {"max_slope_deg": 48.0, "min_radius_mm": 3.0, "violation": 0.0}
     steep = {"max_slope_deg": 64.0, "min_radius_mm": 2.5, "violation": 0.8}
     shaped = {"cma": {"shape_exit": 0, "verify_exit": 0, "part_efficiency": 0.0721, "face": steep}}

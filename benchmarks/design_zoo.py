@@ -74,7 +74,7 @@ FINAL_SEED = 90210
 GENERIC_MODES = 4
 #: With --shape, a baseline whose surface efficiency is at least this fraction of ours
 #: is shaped and verified too; further below, its surface's efficiency stands in for
-#: its part (ours' parts came within -0.9 % to +1.7 % of their surfaces, docs/geometry.md).
+#: its part (ours' parts came within -0.9 % to +2.4 % of their surfaces, docs/geometry.md).
 PART_MARGIN = 0.97
 
 
@@ -315,7 +315,6 @@ def shape_and_verify(design, table: dict, out: Path, method: str = "ours") -> di
     heights on the optimiser's grid, written to ``out/METHOD/surface.npz``.
     """
     import subprocess
-    import tomllib  # noqa: F401
 
     toml = out / "design.toml"
     toml.write_text(_toml(table), encoding="utf-8")

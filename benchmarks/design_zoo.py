@@ -397,12 +397,17 @@ def _toml(table: dict) -> str:
 def run_design(family: str, table: dict, methods, root: Path, force: bool, shape: bool) -> dict:
     out = root / table["name"]
     path = root / f"{table['name']}.json"
-    done = json.loads(path.read_text()) if path.is_file() and not force else {}
+    done = json.loads(path.read_text()) if path.is_file() else {}
     if done.get("table") != table:
         done = {}
     design = design_from_dict(table, table["name"])
     out.mkdir(parents=True, exist_ok=True)
-    results = done.get("methods", {})
+    # --force re-runs the methods asked for; the others' results stay
+    rerun = set(methods) if force else set()
+    results = {m: v for m, v in done.get("methods", {}).items() if m not in rerun}
+    if "ours" in rerun:
+        done.pop("part", None)
+    done["baseline_parts"] = {m: v for m, v in done.get("baseline_parts", {}).items() if m not in rerun}
     for m in methods:
         if m in results:
             continue

@@ -258,6 +258,16 @@ MUTANTS = [
       '    record["within_limits"] = record["violation"] == 0.0',
       '    record["within_limits"] = True', ("tests/test_geometry.py",),
       "geometry.json says a 70-degree ridge is within the fabrication limits"),
+    M("portfolio-no-radial-runs", "pipeline/ga/portfolio.py",
+      "RADIAL_SHARE = 0.15\n", "RADIAL_SHARE = 0.0\n", ("tests/test_radial.py",),
+      "no radial runs for a parallel beam on a wall sensor"),
+    M("radial-foot-off-the-sensor", "pipeline/ga/radial.py",
+      "    return float(p[0]), float(p[1])", "    return float(p[0]), 0.0", ("tests/test_radial.py",),
+      "the radial profile's axis stands at the wall's corner, not below the sensor"),
+    M("radial-fit-ignores-the-residual", "pipeline/ga/portfolio.py",
+      "        ok = (resid <= DISTINCT_RMS * self.height) & (self.screen_fitness > 0)",
+      "        ok = self.screen_fitness > 0", ("tests/test_radial.py",),
+      "the first radial run starts from the best screened surface, radial or not"),
 ]
 
 

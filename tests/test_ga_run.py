@@ -172,6 +172,21 @@ def test_resume_refuses_another_design(tmp_path):
     assert optimize(longer, tmp_path / "out", resume=True).generation == 2
 
 
+def test_resume_refuses_a_portfolio_checkpoint_from_an_earlier_version(tmp_path):
+    # a checkpoint whose state lacks a key this version's portfolio keeps (here the radial
+    # runs' count) is refused in one line, not resumed into a KeyError
+    from pipeline.errors import InputError
+
+    design = load_design(tiny_design(tmp_path, evaluations=300))
+    optimize(design, tmp_path / "out")
+    path = tmp_path / "out" / checkpoint.NAME
+    arrays, meta = checkpoint.load_checkpoint(path)
+    del meta["state"]["radial_runs"]
+    checkpoint.save_checkpoint(path, arrays, {k: v for k, v in meta.items() if k != "format"})
+    with pytest.raises(InputError, match="earlier version of the portfolio optimiser .*'radial_runs'"):
+        optimize(design, tmp_path / "out", resume=True)
+
+
 @pytest.mark.slow
 def test_workers_do_not_change_the_result(tmp_path):
     design = load_design(tiny_design(tmp_path, generations=2))

@@ -81,3 +81,25 @@ def test_violations_is_zero_on_a_plane_and_positive_on_a_spike(zoo):
     spike[0, 0, 0] = 20.0
     v = zoo.violations(design, np.concatenate([plane, spike]))
     assert v[0] == 0.0 and v[1] > 0.0
+
+
+def test_force_reruns_only_the_methods_asked_for(zoo, tmp_path, monkeypatch):
+    # `--force --methods ours` re-runs ours (and re-shapes it) and keeps every baseline's
+    # result: it once dropped them all, so the tables lost their baselines
+    table = zoo.generate_zoo(2)[4][1]                 # a parallel-wall design
+    calls = []
+
+    def plane_at(height):
+        def run(design, out):
+            calls.append(height)
+            s = design.surface
+            return np.full((s.ny, s.nx), height), 7
+        return run
+
+    monkeypatch.setattr(zoo, "RUNNERS", {"ours": plane_at(5.0), "plane": plane_at(3.0)})
+    zoo.run_design("parallel-wall", table, ["ours", "plane"], tmp_path, force=False, shape=False)
+    monkeypatch.setattr(zoo, "RUNNERS", {"ours": plane_at(4.0), "plane": plane_at(3.0)})
+    doc = zoo.run_design("parallel-wall", table, ["ours"], tmp_path, force=True, shape=False)
+    assert calls == [5.0, 3.0, 4.0]                  # the plane was not run again
+    assert set(doc["methods"]) == {"ours", "plane"}
+    assert np.load(tmp_path / table["name"] / "ours.npy").max() == 4.0

@@ -9,7 +9,13 @@ measured on the generated zoo (benchmarks/design_zoo.py, docs/results.md).
    cheap photons (`photons / 4`) on common random numbers.
 2. **Plane scan.**  The best plane's height, scanned on common photons (two
    passes of `PLANE_LEVELS` heights).
-3. **Search.**  CMA-ES (`cma_search.py`) in the coarse chromosome, Legendre
+3. **Radial runs** (a directed beam and a wall sensor).  CMA-ES over each
+   wall sensor's radial profile (`radial.py`: a ceiling symmetric about the
+   sensor's foot sends every photon of the beam towards it), twice per
+   sensor: from the best screened profile and from the sensor's top edge,
+   within `RADIAL_SHARE` of the search budget; each candidate traced as its
+   image in the fine chromosome.
+4. **Search.**  CMA-ES (`cma_search.py`) in the coarse chromosome, Legendre
    total degree <= 2 (6 genes: every plane, wedge, paraboloid and saddle),
    restarted from the best distinct screened surfaces in turn (every fourth
    run from the best so far with a wider step and twice the population,
@@ -17,14 +23,14 @@ measured on the generated zoo (benchmarks/design_zoo.py, docs/results.md).
    `photons`, whenever the population's spread falls to the binomial noise;
    for diffuse light (no narrow resonances) every run is a wide one.
    A run ends when its step is below 0.05 % of the box height or it stalls.
-4. **Race.**  The mean of every finished run and its best individual race
+5. **Race.**  The mean of every finished run and its best individual race
    on fresh photons (`race.py`); the winner is refined.
-5. **Refine.**  CMA-ES in the fine chromosome (degree < `surface.modes` per
+6. **Refine.**  CMA-ES in the fine chromosome (degree < `surface.modes` per
    axis), from the winner embedded exactly, with a small step, the higher
    orders smaller still; a run that ends early hands its mean to a new one.
    For diffuse light the first refine run searches the middle chromosome
    (degree < 4 per axis) with a larger step, then the fine runs follow.
-6. **Final race.**  The refined mean and best, the first race's winner and
+7. **Final race.**  The refined mean and best, the first race's winner and
    the planes (the scan's best, each wall sensor's top edge) race on fresh
    photons; the plane at the highest wall sensor top (else the best plane)
    is kept unless a challenger beats it, and the winner is the result,
@@ -56,6 +62,7 @@ from pipeline.ga.families import random_quadratics, starting_surfaces
 from pipeline.ga.guide import GuideGene
 from pipeline.ga.sensors import design_sensors
 from pipeline.ga.race import Race
+from pipeline.ga.radial import radial_basis, radial_lift, radial_start, wall_sensors
 
 #: Legendre terms per axis of the coarse chromosome: degree <= 2 (planes, wedges, quadrics),
 #: total degree (6 genes: every quadric) rather than per axis (the tensor's 9).
@@ -105,6 +112,19 @@ END_STEP = 0.0005
 STALL_GENERATIONS = 10
 #: The most of the search budget one coarse run may spend.
 RUN_SHARE = 0.2
+#: A directed beam and a wall sensor: the share of the budget (after the screen) the
+#: radial runs take, before the coarse runs, which keep their SEARCH_SHARE after them: the
+#: refine runs give it up (0: no radial runs).  Split evenly over two runs per wall sensor.
+#: The first starts from the best screened surface that is a radial profile about the
+#: sensor (a symmetric paraboloid over its foot, `_radial_fit`) with the step
+#: RADIAL_FIT_STEP (fraction of the box height) on every gene; the second from
+#: `radial.radial_start` (vertex at the sensor's top edge) with the wider RADIAL_STEP on
+#: the profile's terms and RADIAL_VERTEX_SCALE times it on the vertex height.  Diffuse
+#: light has no resonance for a profile to tune, so it has no radial runs.
+RADIAL_SHARE = 0.15
+RADIAL_FIT_STEP = 0.03
+RADIAL_STEP = 0.13
+RADIAL_VERTEX_SCALE = 0.15
 #: Refinement: start step (RMS height change, fraction of the height), the extra
 #: shrink of the higher orders (per Legendre level beyond the coarse chromosome), and
 #: the most refine runs (each from the last one's mean, afresh), within its budget.
@@ -146,9 +166,14 @@ def _seed(seed: int, *key: int) -> int:
 
 
 def surface_rms(chromosome, scales=None) -> float:
-    """RMS height change (mm) over the grid of one unit step of every gene (times `scales`)."""
-    s = np.ones(chromosome.size) if scales is None else np.asarray(scales, dtype=np.float64)
-    per_gene = np.mean(chromosome.basis.reshape(chromosome.size, -1) ** 2, axis=1)
+    """RMS height change (mm) over the grid of one unit step of every gene (times `scales`).
+
+    `chromosome`: anything with a ``basis`` ``(G, ny, nx)``, or that basis itself.
+    """
+    basis = np.asarray(getattr(chromosome, "basis", chromosome), dtype=np.float64)
+    G = basis.shape[0]
+    s = np.ones(G) if scales is None else np.asarray(scales, dtype=np.float64)
+    per_gene = np.mean(basis.reshape(G, -1) ** 2, axis=1)
     return float(np.sqrt(np.sum(s**2 * per_gene)))
 
 
@@ -215,6 +240,12 @@ class Portfolio:
         self.race_leader = -1
         self.refine_start = np.zeros(G)      # the next refine run's start and step
         self.diffuse = design.source.kind != "parallel"       # no narrow resonances
+        # the radial runs' wall sensors, each with its profile basis and that basis's fine image
+        sensors = wall_sensors(design) if not self.diffuse and self.guide is None and RADIAL_SHARE > 0 else []
+        self.radial_sensors = sensors
+        self.radial_bases = [radial_basis(design, s, x, y) for s in sensors]
+        self.radial_lifts = [radial_lift(b, self.fine) for b in self.radial_bases]
+        self.radial_runs = 0
         self.refine_step = self._refine_step()
         self.refine_first = 0                # first refine candidate in cand_genes
         self.log: list[dict] = []            # one entry per finished run or race
@@ -225,7 +256,8 @@ class Portfolio:
     ARRAYS = ("best_genes", "initial_genes", "screen_genes", "screen_fitness", "plane_genes",
               "cand_genes", "race_genes", "refine_start")
     META = ("generation", "evaluations", "phase", "best_fitness", "initial_fitness", "screen_names",
-            "starts", "screened_best", "plane_fitness", "plane_pass", "runs", "refine_runs", "run_meta", "cand_labels", "race_photons",
+            "starts", "screened_best", "plane_fitness", "plane_pass", "runs", "refine_runs", "radial_runs",
+            "run_meta", "cand_labels", "race_photons",
             "race_labels", "race_leader", "refine_step", "refine_first", "log")
 
     # ---- genes and heights ------------------------------------------------------
@@ -294,7 +326,7 @@ class Portfolio:
             if self.es is None:
                 self._start_run()
             es_genes = self.es.ask(self.rng)
-            req = self._request(self._lift(es_genes), self.phase == "refine", self.run_meta["photons"], common)
+            req = self._request(self._lift(es_genes), self._run_fine(), self.run_meta["photons"], common)
             self._pending["es_genes"] = es_genes
             return req
         if self.phase in ("race", "final"):
@@ -405,6 +437,7 @@ class Portfolio:
         H = self.height
         kind = "full"
         lift_base = None
+        sensor = radial_end = None        # a radial run's wall sensor and where its share ends
         if self.phase == "refine" and self.diffuse and MIDDLE_SHARE > 0 and self.refine_runs == 0:
             # the middle chromosome, the start's other fine terms (if any) held
             start = self._to_coarse(self.refine_start, self.middle)
@@ -424,6 +457,24 @@ class Portfolio:
             self.es = CMASearch(start, sigma, scales=self._with_guide(scales, sigma, GUIDE_STEPS[2]))
             self.refine_runs += 1
             label = f"refine {self.refine_runs}"
+        elif self._radial_due():
+            n = len(self.radial_sensors)
+            sensor = self.radial_runs % n
+            fitted = None if self.radial_runs >= n else self._radial_fit(sensor)
+            if fitted is None:
+                start = radial_start(self.design, self.radial_sensors[sensor], float(self.limits.floor))
+                scales = np.ones(start.size)
+                scales[0] = RADIAL_VERTEX_SCALE
+                self.es = CMASearch(start, RADIAL_STEP * H, scales=scales)
+                label = f"radial profile about wall sensor {sensor}, from its top edge"
+            else:
+                self.es = CMASearch(fitted, RADIAL_FIT_STEP * H)
+                label = f"radial profile about wall sensor {sensor}, from the best screened"
+            self.radial_runs += 1
+            # the radial share left, split evenly over the radial runs left (this one included)
+            left = 2 * n - self.radial_runs + 1
+            radial_end = self.evaluations + (self._radial_end() - self.evaluations) // left
+            kind = "radial"
         else:
             wide = self.diffuse or self.runs % WIDE_EVERY == WIDE_EVERY - 1 or not self.starts
             if wide:
@@ -442,7 +493,7 @@ class Portfolio:
                                     scales=self._with_guide(np.ones(self.coarse.size), sigma, GUIDE_STEPS[0]))
                 label = f"from {self._screen_label(i)}"
             self.runs += 1
-        self.run_meta = {"label": label, "kind": kind,
+        self.run_meta = {"label": label, "kind": kind, "radial": sensor, "radial_end": radial_end,
                          "photons": self.min_photons if self.phase == "search"
                          else self.max_photons, "best": -np.inf, "stall": 0, "medians": [],
                          "start_evaluations": self.evaluations,
@@ -459,8 +510,8 @@ class Portfolio:
         return self.screen_names[i]
 
     def _tell_search(self, genes, fitness, samples) -> None:
-        self._tell_run(genes, fitness, samples, fine=False,
-                       end=self._phase_end(SEARCH_SHARE))
+        self._tell_run(genes, fitness, samples, fine=self._run_fine(),
+                       end=self._phase_end(self._search_share()))
 
     def _tell_refine(self, genes, fitness, samples) -> None:
         self._tell_run(genes, fitness, samples, fine=True,
@@ -470,8 +521,45 @@ class Portfolio:
         screened = len(self.screen_fitness)
         return int(screened + share * max(self.budget - screened, 0))
 
+    def _search_share(self) -> float:
+        """Where the search phase ends: its coarse runs' share after the radial runs' share."""
+        return SEARCH_SHARE + (RADIAL_SHARE if self.radial_sensors else 0.0)
+
+    def _radial_end(self) -> int:
+        return self._phase_end(RADIAL_SHARE)
+
+    def _radial_due(self) -> bool:
+        """Whether the next search run is a radial one: two per wall sensor, within their share."""
+        return (self.radial_runs < 2 * len(self.radial_sensors)
+                and self.evaluations < self._radial_end())
+
+    def _radial_fit(self, k: int) -> np.ndarray | None:
+        """Profile genes of the best screened surface that is a radial profile about sensor k.
+
+        The screen's paraboloids over the sensor, symmetric ones among them,
+        are such profiles; a screened surface counts when the least-squares
+        profile matches it within DISTINCT_RMS of the height.  None: no
+        screened surface is one.
+        """
+        basis = self.radial_bases[k]
+        A = basis.reshape(basis.shape[0], -1).T
+        z = self.heights(self.screen_genes, fine=False).reshape(len(self.screen_genes), -1)
+        coef, *_ = np.linalg.lstsq(A, z.T, rcond=None)
+        resid = np.sqrt(np.mean((A @ coef - z.T) ** 2, axis=0))
+        ok = (resid <= DISTINCT_RMS * self.height) & (self.screen_fitness > 0)
+        if not ok.any():
+            return None
+        return coef[:, np.flatnonzero(ok)[np.argmax(self.screen_fitness[ok])]]
+
+    def _run_fine(self) -> bool:
+        """Whether the running CMA-ES's candidates are fine genes (refine and radial runs)."""
+        return self.phase == "refine" or self.run_meta.get("kind") == "radial"
+
     def _lift(self, es_genes: np.ndarray) -> np.ndarray:
-        """The run's genes in its search chromosome: the middle run's in the fine one, else as they are."""
+        """The run's genes in its search chromosome: the middle and radial runs' in the fine one, else as they are."""
+        k = self.run_meta.get("radial")
+        if k is not None:
+            return np.asarray(es_genes, dtype=np.float64) @ self.radial_lifts[k]
         base = self.run_meta.get("lift_base")
         if base is None:
             return es_genes
@@ -504,23 +592,28 @@ class Portfolio:
             meta["photons"] = min(_photons(2 * meta["photons"], self.batches), self.max_photons)
         converged = self._run_step(fine) < END_STEP * self.height
         stalled = meta["stall"] >= STALL_GENERATIONS
-        if not fine and self.evaluations - meta["start_evaluations"] > RUN_SHARE * (end - len(self.screen_fitness)):
+        if not fine and self.evaluations - meta["start_evaluations"] > RUN_SHARE * (
+                self._phase_end(SEARCH_SHARE) - len(self.screen_fitness)):
             stalled = True      # one run may not take the whole search: other starts wait
         if meta["kind"] == "middle" and self.evaluations - meta["start_evaluations"] > (
                 MIDDLE_SHARE * (end - meta["start_evaluations"])):
             stalled = True      # the fine runs get the rest
+        if meta["kind"] == "radial" and self.evaluations + es.popsize > meta["radial_end"]:
+            stalled = True      # its share is spent: the next radial run or the coarse runs get the rest
         out_of_budget = self.evaluations + es.popsize > end
         if converged or stalled or out_of_budget:
             self._end_run(fine, "converged" if converged else "stalled" if stalled else "budget")
-            if out_of_budget or (fine and self.refine_runs >= REFINE_RUNS):
+            if out_of_budget or (self.phase == "refine" and self.refine_runs >= REFINE_RUNS):
                 self._next_phase()
 
     def _run_step(self, fine: bool) -> float:
         """The running CMA-ES's step as the RMS height change it makes, mm (the guide gene aside)."""
         es = self.es
         sd = np.sqrt(np.diag(es.C))
-        chrom = self.middle if self.run_meta["kind"] == "middle" else self.fine if fine else self.coarse
-        return es.sigma * surface_rms(chrom, sd[:chrom.size])
+        kind = self.run_meta["kind"]
+        chrom = (self.radial_bases[self.run_meta["radial"]] if kind == "radial" else self.middle
+                 if kind == "middle" else self.fine if fine else self.coarse)
+        return es.sigma * surface_rms(chrom, sd[:np.shape(getattr(chrom, "basis", chrom))[0]])
 
     def _end_run(self, fine: bool, why: str) -> None:
         """Keep the run's mean and best as race candidates; log the run.

@@ -248,6 +248,11 @@ def check_resume(design, out_dir: Path) -> tuple[dict, dict]:
     if meta.get("fingerprint") != fingerprint(design):
         raise InputError(str(path), None, "checkpoint was made with other design or [ga]/[surface] "
                          "settings (only the generation budget may change on --resume)")
+    if meta["optimizer"] == "portfolio":
+        missing = [k for k in Portfolio.META if k not in meta.get("state", {})]
+        if missing:
+            raise InputError(str(path), "state", f"checkpoint was written by an earlier version of the "
+                             f"portfolio optimiser (no {missing[0]!r}): run again without --resume")
     return arrays, meta
 
 

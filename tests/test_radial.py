@@ -1,0 +1,157 @@
+"""Radial profiles about a wall sensor's foot (`pipeline.ga.radial`) and the portfolio's radial runs."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from pipeline.design import design_from_dict, load_design
+from pipeline.ga.portfolio import RADIAL_SHARE, Portfolio
+from pipeline.ga.radial import foot_point, radial_basis, radial_lift, radial_start
+from pipeline.ga.run import optimize
+from pipeline.surface_io import Heightfield
+from pipeline.trace.kernel import trace_paths
+from pipeline.trace.scene import Scene
+
+from ga_helpers import tiny_design
+
+CELL = {
+    "name": "cell", "box": {"width": 100.0, "depth": 80.0, "height": 15.0},
+    "sensor": {"face": "x0", "center": [40.0, 7.5], "size": [6.0, 6.0]},
+    "source": {"kind": "parallel"},
+}
+
+
+def _grid(design, nx=64, ny=64):
+    return np.linspace(0, design.box.width, nx), np.linspace(0, design.box.depth, ny)
+
+
+def _off_plane(path: np.ndarray, foot) -> float:
+    """Largest distance (mm) of a path's points from the vertical plane through its start and `foot`."""
+    start = path[0, :2]
+    u = start - np.asarray(foot)
+    n = np.array([-u[1], u[0]]) / np.linalg.norm(u)
+    return float(np.max(np.abs((path[:, :2] - start) @ n)))
+
+
+def test_a_radial_ceiling_keeps_every_photon_of_a_vertical_beam_in_its_plane_through_the_foot():
+    # the physics the family rests on: a ceiling symmetric about the vertical axis through
+    # the sensor's foot (0, 40) and the mirror window keep each photon's angular momentum
+    # about that axis (zero), so its path stays in the vertical plane through its start and
+    # the foot until a wall breaks the symmetry; a paraboloid with two different curvatures
+    # does not
+    design = design_from_dict(CELL, "cell")
+    x, y = _grid(design, 201, 161)
+    foot = foot_point(design.box, design.sensors[0])
+    assert foot == (0.0, 40.0)
+    basis = radial_basis(design, design.sensors[0], x, y)
+    scene = Scene.from_design(design)
+
+    def worst(z):
+        paths = trace_paths(scene, Heightfield(x, y, z), 60, seed=5)
+        offs = []
+        for path, _ in paths:
+            # the points before the first wall hit
+            on_wall = np.any((path[:, :2] < 1e-6) | (path[:, :2] > np.array([100.0, 80.0]) - 1e-6), axis=1)
+            stop = int(np.argmax(on_wall)) if on_wall.any() else len(path)
+            if stop >= 3:
+                offs.append(_off_plane(path[:stop], foot))
+        assert len(offs) >= 30
+        return max(offs)
+
+    radial = np.tensordot(np.array([13.0, 0.0, 8.0, -2.0]), basis, axes=1)
+    assert worst(radial) < 0.5           # facets of 0.5 mm, over a dozen bounces (0.17 measured)
+    X, Y = np.meshgrid(x, y)
+    lopsided = 13.0 - X ** 2 / 1600.0 - (Y - 40.0) ** 2 / 400.0
+    assert worst(lopsided) > 10.0        # 47 mm measured
+
+
+def test_the_radial_start_puts_the_vertex_at_the_sensors_top_edge_and_lifts_exactly():
+    design = design_from_dict(CELL, "cell")
+    x, y = _grid(design, 65, 65)         # a node at y = 40, below the sensor
+    sensor = design.sensors[0]
+    genes = radial_start(design, sensor, floor=0.3)
+    assert genes[0] == pytest.approx(10.5) and genes[2] == pytest.approx(0.7 * 10.2)
+    basis = radial_basis(design, sensor, x, y)
+    z = np.tensordot(genes, basis, axes=1)
+    j = np.argmin(np.abs(y - 40.0))
+    assert z[j, 0] == pytest.approx(10.5)                  # the vertex, on the wall at the foot
+    assert z.min() == pytest.approx(10.5 - 0.7 * 10.2)     # the farthest corner
+    # a smooth profile (no cone term) is held by the fine chromosome almost exactly
+    opt = Portfolio(design, x, y, np.random.default_rng(1))
+    lifted = opt.fine.decode(genes @ radial_lift(basis, opt.fine))
+    assert np.sqrt(np.mean((lifted - z) ** 2)) < 0.01
+
+
+@pytest.mark.parametrize("source, face, runs", [("parallel", "x0", 1), ("isotropic", "x0", 0),
+                                                ("parallel", "window", 0)])
+def test_only_a_directed_beam_on_a_wall_sensor_gets_radial_runs(source, face, runs):
+    table = CELL | {"source": {"kind": source}}
+    if face == "window":
+        table = table | {"sensor": {"face": "window", "center": [50.0, 40.0], "size": [6.0, 6.0]}}
+    design = design_from_dict(table, "cell")
+    opt = Portfolio(design, *_grid(design), np.random.default_rng(1))
+    assert len(opt.radial_sensors) == runs
+
+
+def test_the_radial_fit_finds_the_screened_symmetric_paraboloid_over_the_sensor():
+    design = design_from_dict(CELL, "cell")
+    x, y = _grid(design)
+    opt = Portfolio(design, x, y, np.random.default_rng(1))
+    X, Y = np.meshgrid(x, y)
+    reach = np.hypot(100.0, 40.0)
+    f = 300.0
+    symmetric = 13.0 - (X ** 2 + (Y - 40.0) ** 2) / (4 * f)
+    lopsided = 13.0 - X ** 2 / 1600.0 - (Y - 40.0) ** 2 / 100.0
+    opt.screen_genes = opt.coarse.encode(np.stack([lopsided, symmetric, np.full_like(X, 9.0)]))
+    opt.screen_fitness = np.array([0.9, 0.5, 0.1])       # the lopsided one is no profile
+    genes = opt._radial_fit(0)
+    assert genes == pytest.approx([13.0, 0.0, reach ** 2 / (4 * f), 0.0], abs=1e-6)
+    opt.screen_fitness = np.array([0.9, 0.0, 0.0])       # no profile was traced: none
+    assert opt._radial_fit(0) is None
+
+
+def test_the_radial_runs_come_first_and_keep_to_their_share(tmp_path):
+    design = load_design(tiny_design(tmp_path, face="x0", evaluations=1200, photons=400))
+    log = optimize(design, tmp_path / "out").summary["made_by"]["log"]
+    search = [e for e in log if e.get("phase") == "search"]
+    radial = [e for e in search if e["run"].startswith("radial")]
+    assert [e["run"] for e in radial] == ["radial profile about wall sensor 0, from the best screened",
+                                          "radial profile about wall sensor 0, from its top edge"]
+    assert search[:2] == radial
+    assert any(e["run"].startswith("from ") for e in search)      # the coarse runs still run
+    share = RADIAL_SHARE * (1200 - 200)
+    assert sum(e["evaluations"] for e in radial) <= share + 16
+
+
+@pytest.mark.slow
+def test_the_default_catches_98_percent_of_the_papers_parallel_beam_on_a_wall_sensor(tmp_path):
+    # designs/arapuca-parallel.toml with every default: the radial run's profile is what
+    # gets there (without the radial runs: 0.951, docs/optimizer.md)
+    res = optimize(load_design("designs/arapuca-parallel.toml"), tmp_path / "out")
+    assert res.efficiency > 0.97
+    assert "radial" in res.summary["made_by"]["log"][-1]["winner"]
+
+
+def test_a_portfolio_restored_in_a_radial_run_asks_exactly_what_the_original_asks():
+    # a radial run lives in run_meta (its sensor and share) and the CMA-ES state
+    design = design_from_dict(CELL, "cell")
+    design = design.replace(ga=dataclasses.replace(design.ga, evaluations=1200))
+    x, y = _grid(design, 16, 16)
+    opt = Portfolio(design, x, y, np.random.default_rng(3))
+
+    def tell(o, req):
+        score = -np.mean((req.heights - 9.0) ** 2, axis=(1, 2)) / 100.0 + 0.5
+        o.tell(np.repeat(score[:, None], design.ga.batches, axis=1))
+
+    while not (opt.es is not None and opt.run_meta["kind"] == "radial" and opt.es.generation >= 2):
+        assert not opt.stop()
+        tell(opt, opt.ask())
+    arrays, meta = opt.state()
+    twin = Portfolio.restore(design, x, y, arrays, meta)
+    for _ in range(6):
+        a, b = opt.ask(), twin.ask()
+        assert np.array_equal(a.heights, b.heights) and a.seed == b.seed
+        tell(opt, a), tell(twin, b)

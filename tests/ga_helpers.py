@@ -57,3 +57,29 @@ def run_files(out: Path) -> dict[str, bytes]:
     """The deterministic outputs of a run folder, as bytes."""
     return {name: (Path(out) / name).read_bytes()
             for name in ("surface.npz", "surface.json", "initial.npz")}
+
+
+def assert_restored_portfolio_asks_the_same(design, x, y, inside, rng_seed: int = 3, steps: int = 6):
+    """Run a Portfolio until `inside(opt)`, checkpoint it, and check the restored twin asks the same.
+
+    The tracer's stand-in is smooth (best at a 9 mm plane) and the same on all M batches.
+    """
+    import numpy as np
+
+    from pipeline.ga.portfolio import Portfolio
+
+    def tell(o, req):
+        score = -np.mean((req.heights - 9.0) ** 2, axis=(1, 2)) / 100.0 + 0.5
+        o.tell(np.repeat(score[:, None], design.ga.batches, axis=1))
+
+    opt = Portfolio(design, x, y, np.random.default_rng(rng_seed))
+    while not inside(opt):
+        assert not opt.stop()
+        tell(opt, opt.ask())
+    arrays, meta = opt.state()
+    twin = Portfolio.restore(design, x, y, arrays, meta)
+    for _ in range(steps):
+        a, b = opt.ask(), twin.ask()
+        assert np.array_equal(a.heights, b.heights) and (a.photons, a.seed) == (b.photons, b.seed)
+        tell(opt, a)
+        tell(twin, b)

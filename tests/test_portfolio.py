@@ -17,7 +17,7 @@ from pipeline.ga.families import paraboloid_family, starting_surfaces
 from pipeline.ga.race import Race, paired_difference
 from pipeline.ga.run import optimize
 
-from ga_helpers import tiny_design
+from ga_helpers import assert_restored_portfolio_asks_the_same, tiny_design
 
 CELL = {
     "name": "cell", "box": {"width": 100.0, "depth": 80.0, "height": 15.0},
@@ -319,26 +319,9 @@ def test_the_final_race_keeps_the_sensor_top_plane_unless_a_plane_beats_it(scan_
 def test_a_portfolio_restored_in_its_middle_run_asks_exactly_what_the_original_asks():
     # the middle run lives in run_meta (its lift) and the CMA-ES state: a checkpoint taken
     # inside it must resume bit for bit
-    from pipeline.ga.portfolio import Portfolio
-
     design = design_from_dict(CELL | {"source": {"kind": "isotropic"}}, "cell")
     design = design.replace(ga=dataclasses.replace(design.ga, evaluations=1200))
-    x, y = _grid(design, 16)
-    opt = Portfolio(design, x, y, np.random.default_rng(3))
-
-    def tell(o, req):
-        # a smooth stand-in for the tracer (best at a 9 mm plane), the same on all M batches
-        score = -np.mean((req.heights - 9.0) ** 2, axis=(1, 2)) / 100.0 + 0.5
-        o.tell(np.repeat(score[:, None], design.ga.batches, axis=1))
-
-    while not (opt.phase == "refine" and opt.es is not None and opt.run_meta["kind"] == "middle"
-               and opt.es.generation >= 2):
-        assert not opt.stop()
-        tell(opt, opt.ask())
-    arrays, meta = opt.state()
-    twin = Portfolio.restore(design, x, y, arrays, meta)
-    for _ in range(6):
-        a, b = opt.ask(), twin.ask()
-        assert np.array_equal(a.heights, b.heights) and (a.photons, a.seed) == (b.photons, b.seed)
-        tell(opt, a)
-        tell(twin, b)
+    assert_restored_portfolio_asks_the_same(
+        design, *_grid(design, 16),
+        lambda o: o.phase == "refine" and o.es is not None and o.run_meta["kind"] == "middle"
+        and o.es.generation >= 2)

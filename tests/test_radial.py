@@ -15,7 +15,7 @@ from pipeline.surface_io import Heightfield
 from pipeline.trace.kernel import trace_paths
 from pipeline.trace.scene import Scene
 
-from ga_helpers import tiny_design
+from ga_helpers import assert_restored_portfolio_asks_the_same, tiny_design
 
 CELL = {
     "name": "cell", "box": {"width": 100.0, "depth": 80.0, "height": 15.0},
@@ -139,19 +139,6 @@ def test_a_portfolio_restored_in_a_radial_run_asks_exactly_what_the_original_ask
     # a radial run lives in run_meta (its sensor and share) and the CMA-ES state
     design = design_from_dict(CELL, "cell")
     design = design.replace(ga=dataclasses.replace(design.ga, evaluations=1200))
-    x, y = _grid(design, 16, 16)
-    opt = Portfolio(design, x, y, np.random.default_rng(3))
-
-    def tell(o, req):
-        score = -np.mean((req.heights - 9.0) ** 2, axis=(1, 2)) / 100.0 + 0.5
-        o.tell(np.repeat(score[:, None], design.ga.batches, axis=1))
-
-    while not (opt.es is not None and opt.run_meta["kind"] == "radial" and opt.es.generation >= 2):
-        assert not opt.stop()
-        tell(opt, opt.ask())
-    arrays, meta = opt.state()
-    twin = Portfolio.restore(design, x, y, arrays, meta)
-    for _ in range(6):
-        a, b = opt.ask(), twin.ask()
-        assert np.array_equal(a.heights, b.heights) and a.seed == b.seed
-        tell(opt, a), tell(twin, b)
+    assert_restored_portfolio_asks_the_same(
+        design, *_grid(design, 16, 16),
+        lambda o: o.es is not None and o.run_meta["kind"] == "radial" and o.es.generation >= 2)

@@ -107,10 +107,30 @@ def test_the_radial_fit_finds_the_screened_symmetric_paraboloid_over_the_sensor(
     lopsided = 13.0 - X ** 2 / 1600.0 - (Y - 40.0) ** 2 / 100.0
     opt.screen_genes = opt.coarse.encode(np.stack([lopsided, symmetric, np.full_like(X, 9.0)]))
     opt.screen_fitness = np.array([0.9, 0.5, 0.1])       # the lopsided one is no profile
-    genes = opt._radial_fit(0)
-    assert genes == pytest.approx([13.0, 0.0, reach ** 2 / (4 * f), 0.0], abs=1e-6)
+    genes, fitness = opt._radial_fit(0)
+    assert genes == pytest.approx([13.0, 0.0, reach ** 2 / (4 * f), 0.0], abs=1e-6) and fitness == 0.5
     opt.screen_fitness = np.array([0.9, 0.0, 0.0])       # no profile was traced: none
     assert opt._radial_fit(0) is None
+
+
+def test_with_many_wall_sensors_the_radial_runs_take_those_whose_screened_profiles_did_best():
+    # four wall sensors: the radial share split eight ways left each run 72-80 evaluations;
+    # the runs go to the two sensors whose best screened radial profile traced most
+    from pipeline.ga.portfolio import RADIAL_SENSORS
+
+    sensors = [{"face": f, "center": [c, 7.5], "size": [6.0, 6.0]}
+               for f, c in (("x0", 20.0), ("x0", 60.0), ("x1", 40.0), ("y0", 50.0))]
+    table = CELL | {"sensor": sensors}
+    design = design_from_dict(table, "cell")
+    x, y = _grid(design)
+    opt = Portfolio(design, x, y, np.random.default_rng(1))
+    assert len(opt.radial_sensors) == 4 and RADIAL_SENSORS == 2
+    X, Y = np.meshgrid(x, y)
+    about = [13.0 - ((X - fx) ** 2 + (Y - fy) ** 2) / 1200.0
+             for fx, fy in ((0.0, 20.0), (0.0, 60.0), (100.0, 40.0), (50.0, 0.0))]
+    opt.screen_genes = opt.coarse.encode(np.stack(about))
+    opt.screen_fitness = np.array([0.3, 0.1, 0.6, 0.2])
+    assert opt._radial_sensors_first() == [2, 0]
 
 
 def test_the_radial_runs_come_first_and_keep_to_their_share(tmp_path):

@@ -12,7 +12,8 @@ measured on the generated zoo (benchmarks/design_zoo.py, docs/results.md).
 3. **Radial runs** (a directed beam and a wall sensor).  CMA-ES over each
    wall sensor's radial profile (`radial.py`: a ceiling symmetric about the
    sensor's foot sends every photon of the beam towards it), twice per
-   sensor: from the best screened profile and from the sensor's top edge,
+   sensor (at most `RADIAL_SENSORS`, those whose screened profiles did
+   best): from the best screened profile and from the sensor's top edge,
    within `RADIAL_SHARE` of the search budget; each candidate traced as its
    image in the fine chromosome.
 4. **Search.**  CMA-ES (`cma_search.py`) in the coarse chromosome, Legendre
@@ -114,7 +115,8 @@ STALL_GENERATIONS = 10
 RUN_SHARE = 0.2
 #: A directed beam and a wall sensor: the share of the budget (after the screen) the
 #: radial runs take, before the coarse runs, which keep their SEARCH_SHARE after them: the
-#: refine runs give it up (0: no radial runs).  Split evenly over two runs per wall sensor.
+#: refine runs give it up (0: no radial runs).  Split evenly over two runs per radial
+#: sensor (below).
 #: The first starts from the best screened surface that is a radial profile about the
 #: sensor (a symmetric paraboloid over its foot, `_radial_fit`) with the step
 #: RADIAL_FIT_STEP (fraction of the box height) on every gene; the second from
@@ -122,6 +124,10 @@ RUN_SHARE = 0.2
 #: the profile's terms and RADIAL_VERTEX_SCALE times it on the vertex height.  Diffuse
 #: light has no resonance for a profile to tune, so it has no radial runs.
 RADIAL_SHARE = 0.15
+#: With more wall sensors than this, the radial runs go to this many: those whose best
+#: screened radial profile traced the most (the share split over more runs leaves each
+#: too few evaluations: with four sensors, 8 runs of 72-80 evaluations).
+RADIAL_SENSORS = 2
 RADIAL_FIT_STEP = 0.03
 RADIAL_STEP = 0.13
 RADIAL_VERTEX_SCALE = 0.15
@@ -246,6 +252,7 @@ class Portfolio:
         self.radial_bases = [radial_basis(design, s, x, y) for s in sensors]
         self.radial_lifts = [radial_lift(b, self.fine) for b in self.radial_bases]
         self.radial_runs = 0
+        self.radial_order: list[int] = []    # the wall sensors the radial runs take, in turn
         self.refine_step = self._refine_step()
         self.refine_first = 0                # first refine candidate in cand_genes
         self.log: list[dict] = []            # one entry per finished run or race
@@ -257,7 +264,7 @@ class Portfolio:
               "cand_genes", "race_genes", "refine_start")
     META = ("generation", "evaluations", "phase", "best_fitness", "initial_fitness", "screen_names",
             "starts", "screened_best", "plane_fitness", "plane_pass", "runs", "refine_runs", "radial_runs",
-            "run_meta", "cand_labels", "race_photons",
+            "radial_order", "run_meta", "cand_labels", "race_photons",
             "race_labels", "race_leader", "refine_step", "refine_first", "log")
 
     # ---- genes and heights ------------------------------------------------------
@@ -458,9 +465,12 @@ class Portfolio:
             self.refine_runs += 1
             label = f"refine {self.refine_runs}"
         elif self._radial_due():
-            n = len(self.radial_sensors)
-            sensor = self.radial_runs % n
-            fitted = None if self.radial_runs >= n else self._radial_fit(sensor)
+            if not self.radial_order:
+                self.radial_order = self._radial_sensors_first()
+            n = len(self.radial_order)
+            sensor = self.radial_order[self.radial_runs % n]
+            fit = None if self.radial_runs >= n else self._radial_fit(sensor)
+            fitted = None if fit is None else fit[0]
             if fitted is None:
                 start = radial_start(self.design, self.radial_sensors[sensor], float(self.limits.floor))
                 scales = np.ones(start.size)
@@ -529,12 +539,19 @@ class Portfolio:
         return self._phase_end(RADIAL_SHARE)
 
     def _radial_due(self) -> bool:
-        """Whether the next search run is a radial one: two per wall sensor, within their share."""
-        return (self.radial_runs < 2 * len(self.radial_sensors)
+        """Whether the next search run is a radial one: two per radial sensor, within their share."""
+        return (self.radial_runs < 2 * min(len(self.radial_sensors), RADIAL_SENSORS)
                 and self.evaluations < self._radial_end())
 
-    def _radial_fit(self, k: int) -> np.ndarray | None:
-        """Profile genes of the best screened surface that is a radial profile about sensor k.
+    def _radial_sensors_first(self) -> list[int]:
+        """The wall sensors the radial runs take: the RADIAL_SENSORS whose best screened profile traced most."""
+        fits = [self._radial_fit(k) for k in range(len(self.radial_sensors))]
+        best = [-np.inf if f is None else f[1] for f in fits]
+        order = sorted(range(len(best)), key=lambda k: (-best[k], k))
+        return order[:RADIAL_SENSORS]
+
+    def _radial_fit(self, k: int) -> tuple[np.ndarray, float] | None:
+        """(profile genes, screened fitness) of the best screened surface that is a radial profile about sensor k.
 
         The screen's paraboloids over the sensor, symmetric ones among them,
         are such profiles; a screened surface counts when the least-squares
@@ -549,7 +566,8 @@ class Portfolio:
         ok = (resid <= DISTINCT_RMS * self.height) & (self.screen_fitness > 0)
         if not ok.any():
             return None
-        return coef[:, np.flatnonzero(ok)[np.argmax(self.screen_fitness[ok])]]
+        best = np.flatnonzero(ok)[np.argmax(self.screen_fitness[ok])]
+        return coef[:, best], float(self.screen_fitness[best])
 
     def _run_fine(self) -> bool:
         """Whether the running CMA-ES's candidates are fine genes (refine and radial runs)."""

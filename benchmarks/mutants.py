@@ -268,6 +268,9 @@ MUTANTS = [
       "        ok = (resid <= DISTINCT_RMS * self.height) & (self.screen_fitness > 0)",
       "        ok = self.screen_fitness > 0", ("tests/test_radial.py",),
       "the first radial run starts from the best screened surface, radial or not"),
+    M("radial-sensors-in-design-order", "pipeline/ga/portfolio.py",
+      "        return order[:RADIAL_SENSORS]", "        return list(range(len(best)))[:RADIAL_SENSORS]",
+      ("tests/test_radial.py",), "with many wall sensors the radial runs take the first two, not the best two"),
 ]
 
 

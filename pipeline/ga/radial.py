@@ -2,16 +2,16 @@
 
 A ceiling that is rotationally symmetric about a vertical axis through the
 sensor's foot (the point of the window below the sensor, on its wall)
-turns every photon of a vertical beam in the plane through that axis:
-the mirror window and the ceiling keep each photon's angular momentum
-about the axis (zero), so every photon, wherever it starts, travels
-straight towards the foot and arrives on the wall within the sensor's
-width.  What is left to the surface is the height at which the photons
-arrive, set by the radial profile ``z(r)`` alone: a one-dimensional
-problem, whatever the box.  On designs/arapuca-parallel.toml a cubic
-profile with its vertex at the sensor's top edge catches 0.98 of the beam
-where the best paraboloid of the coarse search catches 0.95
-(docs/optimizer.md).
+keeps every photon of a vertical beam in the vertical plane through its
+start and that axis: the mirror window and the ceiling keep each photon's
+angular momentum about the axis (zero), so every photon, wherever it
+starts, travels towards the foot and arrives on the wall within the
+sensor's width, until a wall breaks the symmetry.  What is left to the
+surface is the height at which the photons arrive, set by the radial
+profile ``z(r)`` alone: a one-dimensional problem, whatever the box.  On
+designs/arapuca-parallel.toml a cubic profile with its vertex at the
+sensor's top edge catches 0.98 of the beam, where the portfolio without
+radial runs reached 0.91-0.95 (docs/optimizer.md).
 
 The profile is ``z = z0 - (c1 rho + c2 rho^2 + ... )`` with
 ``rho = r / reach`` (reach: the farthest window point from the foot), so

@@ -9,7 +9,7 @@ import pytest
 
 from pipeline.design import design_from_dict, load_design
 from pipeline.ga.portfolio import RADIAL_SHARE, Portfolio
-from pipeline.ga.radial import foot_point, radial_basis, radial_lift, radial_start
+from pipeline.ga.radial import foot_point, radial_basis, radial_start
 from pipeline.ga.run import optimize
 from pipeline.surface_io import Heightfield
 from pipeline.trace.kernel import trace_paths
@@ -81,7 +81,7 @@ def test_the_radial_start_puts_the_vertex_at_the_sensors_top_edge_and_lifts_exac
     assert z.min() == pytest.approx(10.5 - 0.7 * 10.2)     # the farthest corner
     # a smooth profile (no cone term) is held by the fine chromosome almost exactly
     opt = Portfolio(design, x, y, np.random.default_rng(1))
-    lifted = opt.fine.decode(genes @ radial_lift(basis, opt.fine))
+    lifted = opt.fine.decode(genes @ opt.radial_lifts[0])      # what a radial run traces
     assert np.sqrt(np.mean((lifted - z) ** 2)) < 0.01
 
 

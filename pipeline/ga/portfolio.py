@@ -63,7 +63,7 @@ from pipeline.ga.families import random_quadratics, starting_surfaces
 from pipeline.ga.guide import GuideGene
 from pipeline.ga.sensors import design_sensors
 from pipeline.ga.race import Race
-from pipeline.ga.radial import radial_basis, radial_lift, radial_start, wall_sensors
+from pipeline.ga.radial import radial_basis, radial_start, wall_sensors
 
 #: Legendre terms per axis of the coarse chromosome: degree <= 2 (planes, wedges, quadrics),
 #: total degree (6 genes: every quadric) rather than per axis (the tensor's 9).
@@ -246,11 +246,12 @@ class Portfolio:
         self.race_leader = -1
         self.refine_start = np.zeros(G)      # the next refine run's start and step
         self.diffuse = design.source.kind != "parallel"       # no narrow resonances
-        # the radial runs' wall sensors, each with its profile basis and that basis's fine image
+        # the radial runs' wall sensors, each with its profile basis and that basis's least-squares
+        # image in the fine chromosome (profile genes @ image = fine genes)
         sensors = wall_sensors(design) if not self.diffuse and self.guide is None and RADIAL_SHARE > 0 else []
         self.radial_sensors = sensors
         self.radial_bases = [radial_basis(design, s, x, y) for s in sensors]
-        self.radial_lifts = [radial_lift(b, self.fine) for b in self.radial_bases]
+        self.radial_lifts = [self.fine.encode(b) for b in self.radial_bases]
         self.radial_runs = 0
         self.radial_order: list[int] = []    # the wall sensors the radial runs take, in turn
         self.refine_step = self._refine_step()
@@ -629,9 +630,11 @@ class Portfolio:
         es = self.es
         sd = np.sqrt(np.diag(es.C))
         kind = self.run_meta["kind"]
-        chrom = (self.radial_bases[self.run_meta["radial"]] if kind == "radial" else self.middle
-                 if kind == "middle" else self.fine if fine else self.coarse)
-        return es.sigma * surface_rms(chrom, sd[:np.shape(getattr(chrom, "basis", chrom))[0]])
+        if kind == "radial":
+            basis = self.radial_bases[self.run_meta["radial"]]
+        else:
+            basis = (self.middle if kind == "middle" else self.fine if fine else self.coarse).basis
+        return es.sigma * surface_rms(basis, sd[:len(basis)])
 
     def _end_run(self, fine: bool, why: str) -> None:
         """Keep the run's mean and best as race candidates; log the run.

@@ -17,7 +17,7 @@ The profile is ``z = z0 - (c1 rho + c2 rho^2 + ... )`` with
 ``rho = r / reach`` (reach: the farthest window point from the foot), so
 every gene is a height in mm.  The portfolio searches these genes and
 traces each candidate as its least-squares image in the fine Legendre
-chromosome (`radial_lift`), so what a radial run returns is a fine
+chromosome (`LegendreChromosome.encode` of the basis), so what a radial run returns is a fine
 chromosome's surface like every other candidate.
 """
 
@@ -64,8 +64,3 @@ def radial_start(design, sensor, floor: float, degree: int = RADIAL_DEGREE) -> n
     if degree >= 2:
         genes[2] = 0.7 * max(top - floor, 0.0)
     return genes
-
-
-def radial_lift(basis: np.ndarray, chromosome) -> np.ndarray:
-    """``(degree + 1, G)``: profile genes times this is their least-squares image in `chromosome`."""
-    return chromosome.encode(basis)

@@ -271,6 +271,13 @@ MUTANTS = [
     M("radial-sensors-in-design-order", "pipeline/ga/portfolio.py",
       "        return order[:RADIAL_SENSORS]", "        return list(range(len(best)))[:RADIAL_SENSORS]",
       ("tests/test_radial.py",), "with many wall sensors the radial runs take the first two, not the best two"),
+    M("portfolio-no-radial-refine", "pipeline/ga/portfolio.py",
+      "RADIAL_REFINE_SHARE = 0.5\n", "RADIAL_REFINE_SHARE = 0.0\n", ("tests/test_radial.py",),
+      "a radial winner is refined in the fine chromosome at once, not first in its profile's genes"),
+    M("radial-refine-any-start", "pipeline/ga/portfolio.py",
+      "            if np.sqrt(np.mean(off ** 2)) <= RADIAL_MATCH_RMS * self.height:",
+      "            if True:", ("tests/test_radial.py",),
+      "every refine start counts as a radial profile about the first wall sensor"),
 ]
 
 

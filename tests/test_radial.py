@@ -162,3 +162,89 @@ def test_a_portfolio_restored_in_a_radial_run_asks_exactly_what_the_original_ask
     assert_restored_portfolio_asks_the_same(
         design, *_grid(design, 16, 16),
         lambda o: o.es is not None and o.run_meta["kind"] == "radial" and o.es.generation >= 2)
+
+
+def _profile_standin(design, x, y, target):
+    """A tracer's stand-in scoring closeness to the radial profile `target` (the same on all batches)."""
+    z_target = np.tensordot(np.asarray(target, float), radial_basis(design, design.sensors[0], x, y), axes=1)
+
+    def tell(opt, req):
+        score = 0.9 - np.mean((req.heights - z_target) ** 2, axis=(1, 2)) / 10.0
+        opt.tell(np.repeat(score[:, None], design.ga.batches, axis=1))
+    return tell
+
+
+def test_a_refine_start_is_a_radial_profile_only_when_it_is_one():
+    design = design_from_dict(CELL, "cell")
+    opt = Portfolio(design, *_grid(design), np.random.default_rng(1))
+    profile = np.array([12.0, 0.5, 3.0, -1.0])
+    opt.refine_start = profile @ opt.radial_lifts[0]
+    sensor, genes = opt._start_profile()
+    assert sensor == 0 and genes == pytest.approx(profile, abs=1e-9)
+    # a paraboloid with two curvatures is no profile about the foot
+    X, Y = np.meshgrid(*_grid(design))
+    opt.refine_start = opt.fine.encode((13.0 - X ** 2 / 1600.0 - (Y - 40.0) ** 2 / 100.0)[None])[0]
+    assert opt._start_profile() is None
+
+
+def test_a_radial_winner_is_refined_first_in_its_profile_genes_within_its_share():
+    # the target has a cubic term no coarse quadric holds, so a radial run wins the first
+    # race; the first refine run goes on in the profile's four genes, for at most
+    # RADIAL_REFINE_SHARE of the refine budget, and the fine runs start from its mean
+    from pipeline.ga.portfolio import RADIAL_REFINE_SHARE, REFINE_SHARE, SEARCH_SHARE
+
+    design = design_from_dict(CELL, "cell")
+    design = design.replace(ga=dataclasses.replace(design.ga, evaluations=4000))
+    x, y = _grid(design, 16, 16)
+    tell = _profile_standin(design, x, y, [12.0, 0.0, -2.0, 6.0])
+    opt = Portfolio(design, x, y, np.random.default_rng(2))
+    refine_end = None
+    while not opt.stop():
+        tell(opt, opt.ask())
+        if opt.phase == "refine" and refine_end is None:
+            refine_end = opt._phase_end(SEARCH_SHARE + REFINE_SHARE) - opt.evaluations
+    log = opt.log
+    race = next(e for e in log if e["run"] == "race")
+    assert race["winner"].startswith("radial profile about wall sensor 0")
+    refine = [e for e in log if e["phase"] == "refine"]
+    assert refine[0]["run"] == "refine 1: radial profile about wall sensor 0"
+    assert refine[0]["evaluations"] <= RADIAL_REFINE_SHARE * refine_end + 16
+    assert refine[1]["run"] == "refine 2"
+    # its profile gets closer to the target than the radial runs' result did
+    assert refine[0]["best_noisy"] > race["estimates"][race["winner"]]
+
+
+def test_without_a_radial_winner_the_refine_runs_are_fine_from_the_start():
+    design = design_from_dict(CELL, "cell")
+    design = design.replace(ga=dataclasses.replace(design.ga, evaluations=4000))
+    x, y = _grid(design, 16, 16)
+    X, Y = np.meshgrid(x, y)
+    lopsided = 12.0 - X ** 2 / 1600.0 - (Y - 40.0) ** 2 / 100.0     # a coarse quadric, no profile
+
+    def tell(opt, req):
+        score = 0.9 - np.mean((req.heights - lopsided) ** 2, axis=(1, 2)) / 100.0
+        opt.tell(np.repeat(score[:, None], design.ga.batches, axis=1))
+    opt = Portfolio(design, x, y, np.random.default_rng(2))
+    while not opt.stop():
+        tell(opt, opt.ask())
+    refine = [e["run"] for e in opt.log if e["phase"] == "refine"]
+    assert refine and refine[0] == "refine 1"
+
+
+def test_a_portfolio_restored_in_a_radial_refine_run_asks_exactly_what_the_original_asks():
+    design = design_from_dict(CELL, "cell")
+    design = design.replace(ga=dataclasses.replace(design.ga, evaluations=4000))
+    x, y = _grid(design, 16, 16)
+    tell = _profile_standin(design, x, y, [12.0, 0.0, -2.0, 6.0])
+    opt = Portfolio(design, x, y, np.random.default_rng(2))
+    while not (opt.phase == "refine" and opt.es is not None and opt.run_meta["kind"] == "radial"
+               and opt.es.generation >= 2):
+        assert not opt.stop()
+        tell(opt, opt.ask())
+    arrays, meta = opt.state()
+    twin = Portfolio.restore(design, x, y, arrays, meta)
+    for _ in range(6):
+        a, b = opt.ask(), twin.ask()
+        assert np.array_equal(a.heights, b.heights) and (a.photons, a.seed) == (b.photons, b.seed)
+        tell(opt, a)
+        tell(twin, b)

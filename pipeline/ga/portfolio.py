@@ -131,6 +131,16 @@ RADIAL_SENSORS = 2
 RADIAL_FIT_STEP = 0.03
 RADIAL_STEP = 0.13
 RADIAL_VERTEX_SCALE = 0.15
+#: When the first race's winner is a radial profile (a radial run's result, or a screened
+#: paraboloid over a wall sensor's foot), the first refine run goes on in that profile's
+#: genes, step RADIAL_FIT_STEP, for at most this share of the refine budget (0: never);
+#: the fine runs follow from its mean.  The radial runs' share (a few hundred evaluations
+#: each) ends most of them before they converge, and a profile's four genes converge in
+#: far fewer evaluations than the fine chromosome's 36 (docs/optimizer.md).
+RADIAL_REFINE_SHARE = 0.5
+#: A fine surface is a radial profile when its least-squares profile matches it to this
+#: RMS (fraction of the height): a lifted profile does to rounding.
+RADIAL_MATCH_RMS = 1e-6
 #: Refinement: start step (RMS height change, fraction of the height), the extra
 #: shrink of the higher orders (per Legendre level beyond the coarse chromosome), and
 #: the most refine runs (each from the last one's mean, afresh), within its budget.
@@ -457,6 +467,14 @@ class Portfolio:
             self.refine_runs += 1
             label = f"refine {self.refine_runs}: middle chromosome, step {MIDDLE_STEP:g} H, population {pop}"
             kind = "middle"
+        elif self.phase == "refine" and self.refine_runs == 0 and (profile := self._start_profile()) is not None:
+            sensor, start = profile
+            self.es = CMASearch(start, RADIAL_FIT_STEP * H)
+            self.refine_runs += 1
+            label = f"refine {self.refine_runs}: radial profile about wall sensor {sensor}"
+            end = self._phase_end(SEARCH_SHARE + REFINE_SHARE)
+            radial_end = self.evaluations + int(RADIAL_REFINE_SHARE * max(end - self.evaluations, 0))
+            kind = "radial"
         elif self.phase == "refine":
             start, step = self.refine_start, self.refine_step
             levels = self.fine.levels
@@ -569,6 +587,18 @@ class Portfolio:
             return None
         best = np.flatnonzero(ok)[np.argmax(self.screen_fitness[ok])]
         return coef[:, best], float(self.screen_fitness[best])
+
+    def _start_profile(self) -> tuple[int, np.ndarray] | None:
+        """(wall sensor, profile genes) when the refine's start is a radial profile about that sensor, else None."""
+        if RADIAL_REFINE_SHARE <= 0:
+            return None
+        start = np.asarray(self.refine_start, dtype=np.float64)
+        for k, lift in enumerate(self.radial_lifts):
+            profile, *_ = np.linalg.lstsq(lift.T, start, rcond=None)
+            off = self.fine.decode((start - profile @ lift)[None])[0]
+            if np.sqrt(np.mean(off ** 2)) <= RADIAL_MATCH_RMS * self.height:
+                return k, profile
+        return None
 
     def _run_fine(self) -> bool:
         """Whether the running CMA-ES's candidates are fine genes (refine and radial runs)."""

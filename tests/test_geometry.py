@@ -514,6 +514,34 @@ def test_the_exact_fit_passes_through_a_floor_plateaus_rim():
     assert np.abs(res.surface.grid(hf.x, hf.y) - hf.z).max() <= 0.005 + 1e-9     # the part: on every node
 
 
+
+def test_a_surface_that_clears_a_wall_sensor_is_fitted_through_its_nodes_beside_it():
+    """The sensor floor raises the wall's spline only where the fit dips below it.
+
+    The surface clears the sensor's top edge (10.5 mm) over its span on the wall and falls
+    below it just beyond.  The convex-hull raise, applied whether needed or not, lifted the
+    wall's coefficients two cells past the span and moved the nodes there by more than the
+    exact fit's tolerance, so the part was smoothed instead: 0.15 mm on a zoo optimum, 9.5 %
+    of its light.
+    """
+    from pipeline.geometry.smoothing import EXACT_FIT_MM
+
+    design = design_from_dict({
+        "name": "floors", "box": {"width": 100.0, "depth": 80.0, "height": 15.0},
+        "sensor": {"face": "x0", "center": [40.0, 7.5], "size": [6.0, 6.0]},
+        "source": {"kind": "parallel"}})
+    hf = Heightfield.from_function(100.0, 80.0, 64, 64,
+                                   lambda X, Y: 10.6 - 0.01 * (Y - 40.0) ** 2 - 0.0002 * X ** 2)
+    floors = sensor_floors(design, hf)
+    assert len(floors) == 1 and floors[0][4] == pytest.approx(10.5)
+    beside = (np.abs(hf.y - 40.0) > 3.0) & (np.abs(hf.y - 40.0) < 6.0)
+    assert hf.z[beside, 0].min() < 10.5 - 0.1              # below the floor two cells beyond the span
+    res = smooth_heightfield(hf, 0.1, 15.0, floors, 1.0, 50.0, 2.0)
+    assert res.exact and res.departure_max <= EXACT_FIT_MM + 1e-12
+    # and the wall still clears the sensor along its span
+    span = np.linspace(37.0, 43.0, 601)
+    assert res.surface.spline.ev(np.zeros_like(span), span).min() >= 10.5 - 1e-6
+
 #: Three zoo optima (benchmarks/design_zoo.py) with plateaus on the floor, as the exported
 #: parts broke them: the spline tangent to the floor at a plateau's rim (seed 2), a node
 #: 1.7e-7 mm above the floor at a wall (seed 1, with the rim already aimed below), and a

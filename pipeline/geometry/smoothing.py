@@ -55,6 +55,10 @@ EXACT_FIT_MM = 0.005
 #: spline ran tangent to the floor and the booleans left slivers (zoo parts whose STL had
 #: open edges, and a STEP 28 % short of its STL).
 RIM_DIP_MM = 0.05
+#: Samples per knot interval at which a wall's spline is checked against a sensor floor
+#: (`_raise_to_floors`); a dip between samples is left to `SmoothSurface.raw`, which
+#: keeps the wall line within the sensor's span at or above the floor.
+FLOOR_SAMPLES = 32
 
 
 class TensorSpline:
@@ -266,10 +270,25 @@ def _raise_to_floors(coef: np.ndarray, tx, ty, floors: tuple, hf: Heightfield) -
     """Raise the wall's coefficients so the spline stays >= each floor along it.
 
     On a wall, the clamped spline is the 1-D B-spline of that wall's row (or
-    column) of coefficients; with every coefficient whose support meets the
-    floor's span at or above z, the spline is at or above z there (convex
-    hull), and nothing changes beyond one grid cell from the wall.
+    column) of coefficients.  Over the floor's span the B-splines whose
+    support meets it sum to one, so adding the spline's shortfall there
+    (its lowest value below the floor, sampled FLOOR_SAMPLES times per knot
+    interval) to each of them lifts the whole span by exactly that: the
+    least uniform lift that clears the floor, nothing where the fit already
+    does, and nothing beyond one grid cell from the wall.  (Raising each such
+    coefficient to the floor instead, as this did before, also holds but
+    reaches two cells beyond the span: on fits through the optimiser's nodes,
+    which clear the sensor already, it moved wall nodes there by up to 0.3 mm,
+    the exact fit missed its tolerance, and the part was smoothed instead,
+    by up to 0.15 mm on one zoo optimum: 9.5 % of a resonance's light.)
     """
+    from scipy.interpolate import BSpline
+
+    def shortfall(t, row, lo, hi, zf) -> float:
+        inner = t[(t > lo) & (t < hi)]
+        u = np.linspace(lo, hi, FLOOR_SAMPLES * (inner.size + 1) + 1)
+        return max(float(zf - BSpline(t, row, 3)(u).min()), 0.0)
+
     coef = coef.copy()
     w, d = float(hf.x[-1]), float(hf.y[-1])
     for x0, x1, y0, y1, zf in floors:
@@ -277,12 +296,12 @@ def _raise_to_floors(coef: np.ndarray, tx, ty, floors: tuple, hf: Heightfield) -
             i = 0 if x0 == 0.0 else -1
             k = np.arange(coef.shape[1])
             hit = (ty[k] <= y1) & (ty[k + 4] >= y0)
-            coef[i, hit] = np.maximum(coef[i, hit], zf)
+            coef[i, hit] += shortfall(ty, coef[i], y0, y1, zf)
         elif y0 == y1 and y0 in (0.0, d):
             j = 0 if y0 == 0.0 else -1
             k = np.arange(coef.shape[0])
             hit = (tx[k] <= x1) & (tx[k + 4] >= x0)
-            coef[hit, j] = np.maximum(coef[hit, j], zf)
+            coef[hit, j] += shortfall(tx, coef[:, j], x0, x1, zf)
     return coef
 
 

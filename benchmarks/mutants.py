@@ -279,7 +279,8 @@ MUTANTS = [
       "            if True:", ("tests/test_radial.py",),
       "every refine start counts as a radial profile about the first wall sensor"),
     M("geometry-floor-raise-always", "pipeline/geometry/smoothing.py",
-      "            if clears(ty, coef[i], y0, y1, zf):\n                continue\n", "",
+      "            coef[i, hit] += shortfall(ty, coef[i], y0, y1, zf)",
+      "            coef[i, hit] = np.maximum(coef[i, hit], zf)",
       ("tests/test_geometry.py",),
       "a sensor floor raises the wall's spline two cells past the sensor even where the fit clears it"),
 ]

@@ -8,11 +8,17 @@ its public function) with the design's settings except a small budget
 - every column of history.csv except the timing ones (`TIMING_COLUMNS`),
   cell by cell, as written;
 - the result in surface.json (`RESULT_KEYS`) and the SHA-256 of the
-  surface's heights.
+  surface's heights; where only that hash differs, the heights' weighted
+  means (`surface_probes`) to within PROBE_TOLERANCE_MM.
 
 Same seed, same code, same machine: the run is bit-identical, so any change
 of the optimiser (an operator, a default, a seed) or of the tracer under it
-shows up.  When the optimiser is changed on purpose, re-adopt:
+shows up.  On another CPU the linear algebra that decodes genes into heights
+may round the last bit differently (OpenBLAS picks its kernels per CPU: on
+an AMD EPYC every history line and surface.json number of the references
+made on an Intel Rocket Lake was equal, the heights' hash not), so the
+heights then count as equal when every probe is within a micrometre's
+thousandth: an optimiser that changed moves a height by far more.  When the optimiser is changed on purpose, re-adopt:
 
     pipeline check --adopt-optimizer designs/NAME.toml [designs/OTHER.toml ...]
 
@@ -47,6 +53,12 @@ SHORT = {"generations": 4, "population": 12, "photons_per_batch": 100, "retrace_
 TIMING_COLUMNS = ("seconds",)
 #: surface.json keys compared.
 RESULT_KEYS = ("efficiency", "stderr", "photons", "generation", "evaluations")
+#: The heights' probes: this many weighted means, each with its own fixed weights, and the
+#: largest difference (mm) at which two surfaces' probes count as equal.  A weight is at
+#: least half the mean weight, so one of n nodes moved by d moves every probe by at least
+#: d / (2 n): on a 64 x 64 grid one node moved by 8.2e-6 mm shows.
+PROBES = 8
+PROBE_TOLERANCE_MM = 1e-9
 
 
 def short_design(design, short: dict = SHORT):
@@ -75,6 +87,21 @@ def fingerprint(design) -> str:
     return hashlib.sha256(text.encode()).hexdigest()
 
 
+def surface_probes(z: np.ndarray) -> list[float]:
+    """`PROBES` weighted means of the heights ``(ny, nx)``, mm: weights in [1/2, 3/2], fixed per probe.
+
+    The weights are a closed formula of the node's indices (no random stream,
+    so they are the same under every NumPy).
+    """
+    z = np.asarray(z, dtype=np.float64)
+    j, i = np.meshgrid(np.arange(z.shape[0]), np.arange(z.shape[1]), indexing="ij")
+    out = []
+    for k in range(1, PROBES + 1):
+        w = 1.0 + 0.5 * np.sin(1.7 * k * i + 2.9 * k * j + k)
+        out.append(float(np.sum(w * z) / np.sum(w)))
+    return out
+
+
 def run_short(design, short: dict = SHORT) -> dict:
     """Run the optimiser on the short budget in a temporary folder; what the reference holds."""
     from pipeline.ga.run import optimize
@@ -96,6 +123,7 @@ def run_short(design, short: dict = SHORT) -> dict:
         "history": [[row[i] for i in keep] for row in body],
         "result": {k: surface.get(k) for k in RESULT_KEYS},
         "surface_sha256": hashlib.sha256(z.tobytes()).hexdigest(),
+        "surface_probes": surface_probes(z),
     }
 
 
@@ -138,9 +166,17 @@ def _first_difference(ref: dict, now: dict) -> str | None:
     for key in RESULT_KEYS:
         if ref["result"].get(key) != now["result"].get(key):
             return f"surface.json {key}: {now['result'].get(key)}, reference {ref['result'].get(key)}"
-    if ref["surface_sha256"] != now["surface_sha256"]:
+    if ref["surface_sha256"] != now["surface_sha256"] and not _probes_equal(ref, now):
         return "the resulting surface's heights differ from the reference's (same history)"
     return None
+
+
+def _probes_equal(ref: dict, now: dict) -> bool:
+    """Whether the heights' probes agree to PROBE_TOLERANCE_MM (a reference without probes: no)."""
+    a, b = ref.get("surface_probes"), now.get("surface_probes")
+    if not isinstance(a, list) or len(a) != PROBES or b is None:
+        return False
+    return all(abs(float(x) - y) <= PROBE_TOLERANCE_MM for x, y in zip(a, b))
 
 
 def _versions_note(ref: dict) -> str:
@@ -177,8 +213,10 @@ def check_optimizer(design, design_path: Path, trace_difference: int | None) -> 
     numbers = {"generations": generations, "evaluations": now["result"].get("evaluations")}
     diff = _first_difference(ref, now)
     if diff is None:
+        heights = "" if ref["surface_sha256"] == now["surface_sha256"] else (
+            f", the heights equal to {PROBE_TOLERANCE_MM:g} mm but not bit for bit{_versions_note(ref)}")
         return rule.PASS, (f"{generations} history lines, {numbers['evaluations']} evaluations: history and "
-                           f"result identical to {path}"), numbers
+                           f"result identical to {path}{heights}"), numbers
     why = ""
     if ref.get("fingerprint") and ref["fingerprint"] != now["fingerprint"]:
         why = " (the design's settings changed since the reference was adopted)"

@@ -8,6 +8,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from pipeline.cli.main import main
@@ -293,3 +294,34 @@ def test_adopt_writes_references_that_then_pass(tmp_path, capsys):
     assert main(["check", "--adopt-optimizer", str(design)]) == 0
     assert (folder / "tiny" / "optimizer.json").is_file()
     assert main(["check", str(folder)]) == 0
+
+
+def test_the_optimizer_check_takes_heights_equal_to_a_nanometre_not_one_moved_more(committed, tmp_path, capsys):
+    # on another CPU the gene decode may round the last bit differently: every history line
+    # and result equal, the heights' hash not; the probes decide, to PROBE_TOLERANCE_MM
+    from pipeline.regression_optimizer import PROBE_TOLERANCE_MM, surface_probes
+
+    folder = _copy(committed, tmp_path)
+    path = folder / "tiny" / "optimizer.json"
+    doc = json.loads(path.read_text())
+    probes = list(doc["surface_probes"])
+    doc["surface_sha256"] = "0" * 64                       # the bits differ
+    doc["surface_probes"] = [p + 0.3 * PROBE_TOLERANCE_MM for p in probes]
+    path.write_text(json.dumps(doc))
+    rc, out, err = _check(capsys, folder, "--skip", "part")
+    assert rc == 0, out + err
+    assert "equal to 1e-09 mm but not bit for bit" in out
+    doc["surface_probes"] = [p + (3.0 * PROBE_TOLERANCE_MM if k == 5 else 0.0) for k, p in enumerate(probes)]
+    path.write_text(json.dumps(doc))
+    rc, out, err = _check(capsys, folder, "--skip", "part")
+    assert rc == 1 and "heights differ" in out
+    # a reference made before the probes: the hash alone decides
+    del doc["surface_probes"]
+    path.write_text(json.dumps(doc))
+    rc, out, err = _check(capsys, folder, "--skip", "part")
+    assert rc == 1 and "heights differ" in out
+    # one node of a 64 x 64 grid moved by 1e-5 mm moves every probe beyond the tolerance
+    z = np.random.default_rng(1).uniform(2.0, 9.0, (64, 64))
+    moved = z.copy()
+    moved[40, 17] += 1e-5
+    assert all(abs(a - b) > PROBE_TOLERANCE_MM for a, b in zip(surface_probes(z), surface_probes(moved)))

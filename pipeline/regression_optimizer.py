@@ -13,12 +13,14 @@ its public function) with the design's settings except a small budget
 
 Same seed, same code, same machine: the run is bit-identical, so any change
 of the optimiser (an operator, a default, a seed) or of the tracer under it
-shows up.  On another CPU the linear algebra that decodes genes into heights
-may round the last bit differently (OpenBLAS picks its kernels per CPU: on
-an AMD EPYC every history line and surface.json number of the references
-made on an Intel Rocket Lake was equal, the heights' hash not), so the
+shows up.  On another CPU the heights may differ in a last bit (on an AMD
+EPYC every history line and surface.json number of two references made on
+an Intel Rocket Lake was equal, the heights' hash not; most likely the
+linear algebra, as OpenBLAS picks its kernels per CPU), so the
 heights then count as equal when every probe is within a micrometre's
-thousandth: an optimiser that changed moves a height by far more.  When the optimiser is changed on purpose, re-adopt:
+thousandth: an optimiser that changed moves a height by far more.
+
+When the optimiser is changed on purpose, re-adopt:
 
     pipeline check --adopt-optimizer designs/NAME.toml [designs/OTHER.toml ...]
 

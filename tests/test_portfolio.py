@@ -270,6 +270,7 @@ def test_diffuse_light_refines_first_in_the_middle_chromosome(tmp_path, kind):
     opt = Portfolio(design, *_grid(design), np.random.default_rng(1))
     start = np.zeros(opt.fine.size)
     start[0] = 10.0
+    start[1] = 0.5       # a tilt: no radial profile about the sensor (a plane is one, refined as such)
     opt.phase, opt.refine_start = "refine", start
     opt.ask()
     lifted = opt._pending["genes"]                      # what is traced, fine genes

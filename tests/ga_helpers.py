@@ -59,18 +59,30 @@ def run_files(out: Path) -> dict[str, bytes]:
             for name in ("surface.npz", "surface.json", "initial.npz")}
 
 
-def assert_restored_portfolio_asks_the_same(design, x, y, inside, rng_seed: int = 3, steps: int = 6):
+def standin_tell(design, target, scale: float = 100.0, top: float = 0.5):
+    """A tracer's stand-in: `tell(opt, request)` scoring closeness to the heights `target` (mm).
+
+    Smooth, best at `target` (a number or a grid), the same on all M batches.
+    """
+    import numpy as np
+
+    def tell(o, req):
+        score = top - np.mean((req.heights - target) ** 2, axis=(1, 2)) / scale
+        o.tell(np.repeat(score[:, None], design.ga.batches, axis=1))
+    return tell
+
+
+def assert_restored_portfolio_asks_the_same(design, x, y, inside, rng_seed: int = 3, steps: int = 6,
+                                            tell=None):
     """Run a Portfolio until `inside(opt)`, checkpoint it, and check the restored twin asks the same.
 
-    The tracer's stand-in is smooth (best at a 9 mm plane) and the same on all M batches.
+    The tracer's stand-in is `tell` (default: `standin_tell`, best at a 9 mm plane).
     """
     import numpy as np
 
     from pipeline.ga.portfolio import Portfolio
 
-    def tell(o, req):
-        score = -np.mean((req.heights - 9.0) ** 2, axis=(1, 2)) / 100.0 + 0.5
-        o.tell(np.repeat(score[:, None], design.ga.batches, axis=1))
+    tell = tell or standin_tell(design, 9.0)
 
     opt = Portfolio(design, x, y, np.random.default_rng(rng_seed))
     while not inside(opt):

@@ -15,7 +15,7 @@ from pipeline.surface_io import Heightfield
 from pipeline.trace.kernel import trace_paths
 from pipeline.trace.scene import Scene
 
-from ga_helpers import assert_restored_portfolio_asks_the_same, tiny_design
+from ga_helpers import assert_restored_portfolio_asks_the_same, standin_tell, tiny_design
 
 CELL = {
     "name": "cell", "box": {"width": 100.0, "depth": 80.0, "height": 15.0},
@@ -164,15 +164,23 @@ def test_a_portfolio_restored_in_a_radial_run_asks_exactly_what_the_original_ask
         lambda o: o.es is not None and o.run_meta["kind"] == "radial" and o.es.generation >= 2)
 
 
-def _profile_standin(design, x, y, target):
-    """A tracer's stand-in scoring closeness to the radial profile `target` (the same on all batches)."""
-    z_target = np.tensordot(np.asarray(target, float), radial_basis(design, design.sensors[0], x, y), axes=1)
 
-    def tell(opt, req):
-        score = 0.9 - np.mean((req.heights - z_target) ** 2, axis=(1, 2)) / 10.0
-        opt.tell(np.repeat(score[:, None], design.ga.batches, axis=1))
-    return tell
+def _refine_cell(target):
+    """CELL with 4,000 evaluations on a 16 x 16 grid, its Portfolio, and a stand-in best at `target`.
 
+    `target`: radial profile genes about the sensor, or heights (ny, nx).
+    """
+    design = design_from_dict(CELL, "cell")
+    design = design.replace(ga=dataclasses.replace(design.ga, evaluations=4000))
+    x, y = _grid(design, 16, 16)
+    z = np.asarray(target, float)
+    if z.ndim == 1:
+        z = np.tensordot(z, radial_basis(design, design.sensors[0], x, y), axes=1)
+    return design, x, y, Portfolio(design, x, y, np.random.default_rng(2)), standin_tell(design, z, 10.0, 0.9)
+
+
+#: A profile with a cubic term no coarse quadric holds: a radial run wins the first race.
+CUBIC = [12.0, 0.0, -2.0, 6.0]
 
 def test_a_refine_start_is_a_radial_profile_only_when_it_is_one():
     design = design_from_dict(CELL, "cell")
@@ -193,11 +201,7 @@ def test_a_radial_winner_is_refined_first_in_its_profile_genes_within_its_share(
     # RADIAL_REFINE_SHARE of the refine budget, and the fine runs start from its mean
     from pipeline.ga.portfolio import RADIAL_REFINE_SHARE, REFINE_SHARE, SEARCH_SHARE
 
-    design = design_from_dict(CELL, "cell")
-    design = design.replace(ga=dataclasses.replace(design.ga, evaluations=4000))
-    x, y = _grid(design, 16, 16)
-    tell = _profile_standin(design, x, y, [12.0, 0.0, -2.0, 6.0])
-    opt = Portfolio(design, x, y, np.random.default_rng(2))
+    design, x, y, opt, tell = _refine_cell(CUBIC)
     refine_end = None
     while not opt.stop():
         tell(opt, opt.ask())
@@ -215,16 +219,9 @@ def test_a_radial_winner_is_refined_first_in_its_profile_genes_within_its_share(
 
 
 def test_without_a_radial_winner_the_refine_runs_are_fine_from_the_start():
-    design = design_from_dict(CELL, "cell")
-    design = design.replace(ga=dataclasses.replace(design.ga, evaluations=4000))
-    x, y = _grid(design, 16, 16)
-    X, Y = np.meshgrid(x, y)
+    X, Y = np.meshgrid(*_grid(design_from_dict(CELL, "cell"), 16, 16))
     lopsided = 12.0 - X ** 2 / 1600.0 - (Y - 40.0) ** 2 / 100.0     # a coarse quadric, no profile
-
-    def tell(opt, req):
-        score = 0.9 - np.mean((req.heights - lopsided) ** 2, axis=(1, 2)) / 100.0
-        opt.tell(np.repeat(score[:, None], design.ga.batches, axis=1))
-    opt = Portfolio(design, x, y, np.random.default_rng(2))
+    design, x, y, opt, tell = _refine_cell(lopsided)
     while not opt.stop():
         tell(opt, opt.ask())
     refine = [e["run"] for e in opt.log if e["phase"] == "refine"]
@@ -232,19 +229,8 @@ def test_without_a_radial_winner_the_refine_runs_are_fine_from_the_start():
 
 
 def test_a_portfolio_restored_in_a_radial_refine_run_asks_exactly_what_the_original_asks():
-    design = design_from_dict(CELL, "cell")
-    design = design.replace(ga=dataclasses.replace(design.ga, evaluations=4000))
-    x, y = _grid(design, 16, 16)
-    tell = _profile_standin(design, x, y, [12.0, 0.0, -2.0, 6.0])
-    opt = Portfolio(design, x, y, np.random.default_rng(2))
-    while not (opt.phase == "refine" and opt.es is not None and opt.run_meta["kind"] == "radial"
-               and opt.es.generation >= 2):
-        assert not opt.stop()
-        tell(opt, opt.ask())
-    arrays, meta = opt.state()
-    twin = Portfolio.restore(design, x, y, arrays, meta)
-    for _ in range(6):
-        a, b = opt.ask(), twin.ask()
-        assert np.array_equal(a.heights, b.heights) and (a.photons, a.seed) == (b.photons, b.seed)
-        tell(opt, a)
-        tell(twin, b)
+    design, x, y, _, tell = _refine_cell(CUBIC)
+    assert_restored_portfolio_asks_the_same(
+        design, x, y,
+        lambda o: o.phase == "refine" and o.es is not None and o.run_meta["kind"] == "radial"
+        and o.es.generation >= 2, rng_seed=2, tell=tell)

@@ -182,6 +182,7 @@ def _refine_cell(target):
 #: A profile with a cubic term no coarse quadric holds: a radial run wins the first race.
 CUBIC = [12.0, 0.0, -2.0, 6.0]
 
+
 def test_a_refine_start_is_a_radial_profile_only_when_it_is_one():
     design = design_from_dict(CELL, "cell")
     opt = Portfolio(design, *_grid(design), np.random.default_rng(1))

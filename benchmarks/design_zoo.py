@@ -499,6 +499,8 @@ def summarize_parts(docs: list[dict]) -> list[str]:
         r = {m: v for m, v in d["methods"].items() if "efficiency" in v and m != "ours"}
         shaped = d.get("baseline_parts", {})
         value = {m: (part_value(shaped[m]) if m in shaped else v["efficiency"]) for m, v in r.items()}
+        if not value:
+            continue        # no baseline run on this design (yet): nothing to compare with
         best = max(value, key=value.get)
         ratio = ours / value[best] if value[best] > 0 else float("inf")
         ratios.setdefault(d["family"], []).append(ratio)
@@ -541,6 +543,8 @@ def summarize_within_limits(docs: list[dict]) -> list[str]:
             if m == "ours" or "efficiency" not in v:
                 continue
             value[m] = within_limits(shaped[m]) if m in shaped else v["efficiency"]
+        if not value:
+            continue
         best = max(value, key=value.get)
         ratio = ours / value[best] if value[best] > 0 else float("inf")
         ratios.setdefault(d["family"], []).append(ratio)

@@ -103,3 +103,18 @@ def test_force_reruns_only_the_methods_asked_for(zoo, tmp_path, monkeypatch):
     assert calls == [5.0, 3.0, 4.0]                  # the plane was not run again
     assert set(doc["methods"]) == {"ours", "plane"}
     assert np.load(tmp_path / table["name"] / "ours.npy").max() == 4.0
+
+
+def test_a_design_whose_baselines_have_not_run_yet_is_left_out_of_the_part_tables(zoo):
+    # `--methods ours` on a fresh folder: ours' part and no baseline (was a ValueError traceback)
+    lonely = _doc(0.058, 0.057, {}, {})
+    lonely["part"]["face"] = {"max_slope_deg": 30.0, "min_radius_mm": 9.0, "violation": 0.0}
+    other = _doc(0.058, 0.057, {"ngopt": 0.052}, {})
+    other["table"] = {"name": "zoo-isotropic-window-8"}
+    other["part"]["face"] = lonely["part"]["face"]
+    lines = zoo.summarize_parts([lonely, other])
+    assert not any(line.startswith("| zoo-isotropic-window-9") for line in lines)
+    assert any(line.startswith("| zoo-isotropic-window-8") for line in lines)
+    assert any(line.startswith("| isotropic-window | 1 |") for line in lines)
+    within = zoo.summarize_within_limits([lonely, other])
+    assert not any(line.startswith("| zoo-isotropic-window-9") for line in within)

@@ -279,10 +279,13 @@ MUTANTS = [
       "            if True:", ("tests/test_radial.py",),
       "every refine start counts as a radial profile about the first wall sensor"),
     M("geometry-floor-raise-always", "pipeline/geometry/smoothing.py",
-      "            coef[i, hit] += shortfall(ty, coef[i], y0, y1, zf)",
-      "            coef[i, hit] = np.maximum(coef[i, hit], zf)",
+      "        if short <= 0.0:\n            return row\n", "",
       ("tests/test_geometry.py",),
       "a sensor floor raises the wall's spline two cells past the sensor even where the fit clears it"),
+    M("geometry-floor-raise-by-the-shortfall", "pipeline/geometry/smoothing.py",
+      "        return min((hull, uniform), key=lambda r: np.abs(BSpline(t, r - row, 3)(nodes)).max())",
+      "        return uniform", ("tests/test_geometry.py",),
+      "a sensor floor always lifts the wall's spline by its shortfall, moving a plateau on the floor"),
 ]
 
 

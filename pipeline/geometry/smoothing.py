@@ -270,38 +270,45 @@ def _raise_to_floors(coef: np.ndarray, tx, ty, floors: tuple, hf: Heightfield) -
     """Raise the wall's coefficients so the spline stays >= each floor along it.
 
     On a wall, the clamped spline is the 1-D B-spline of that wall's row (or
-    column) of coefficients.  Over the floor's span the B-splines whose
-    support meets it sum to one, so adding the spline's shortfall there
-    (its lowest value below the floor, sampled FLOOR_SAMPLES times per knot
-    interval) to each of them lifts the whole span by exactly that: the
-    least uniform lift that clears the floor, nothing where the fit already
-    does, and nothing beyond one grid cell from the wall.  (Raising each such
-    coefficient to the floor instead, as this did before, also holds but
-    reaches two cells beyond the span: on fits through the optimiser's nodes,
-    which clear the sensor already, it moved wall nodes there by up to 0.3 mm,
-    the exact fit missed its tolerance, and the part was smoothed instead,
-    by up to 0.15 mm on one zoo optimum: 9.5 % of a resonance's light.)
+    column) of coefficients, and only the wall's own nodes see that row.
+    Where the spline already stays at or above the floor over the floor's
+    span (sampled FLOOR_SAMPLES times per knot interval) nothing changes.
+    Else two raises each hold the floor, and the one that moves the wall's
+    nodes least is taken: every coefficient whose B-spline meets the span
+    raised to at least the floor (the convex hull), or each of them raised by
+    the spline's shortfall (over the span those B-splines sum to one, so the
+    span rises by exactly that).  The hull raise alone, applied whether
+    needed or not, reached two cells beyond the span: on fits through the
+    optimiser's nodes, which clear the sensor already, it moved wall nodes
+    there by up to 0.3 mm, the exact fit missed its tolerance, and the part
+    was smoothed instead (by 0.15 mm on one zoo optimum: 9.5 % of a
+    resonance's light).  The shortfall alone moved every node of a plateau
+    that sits on the floor, where the spline rings a few micrometres below it,
+    and broke the exact fit there instead.
     """
     from scipy.interpolate import BSpline
 
-    def shortfall(t, row, lo, hi, zf) -> float:
+    def raised(t, row, lo, hi, zf, nodes):
         inner = t[(t > lo) & (t < hi)]
         u = np.linspace(lo, hi, FLOOR_SAMPLES * (inner.size + 1) + 1)
-        return max(float(zf - BSpline(t, row, 3)(u).min()), 0.0)
+        short = float(zf - BSpline(t, row, 3)(u).min())
+        if short <= 0.0:
+            return row
+        k = np.arange(row.size)
+        hit = (t[k] <= hi) & (t[k + 4] >= lo)
+        hull = np.where(hit, np.maximum(row, zf), row)
+        uniform = row + short * hit
+        return min((hull, uniform), key=lambda r: np.abs(BSpline(t, r - row, 3)(nodes)).max())
 
     coef = coef.copy()
     w, d = float(hf.x[-1]), float(hf.y[-1])
     for x0, x1, y0, y1, zf in floors:
         if x0 == x1 and x0 in (0.0, w):
             i = 0 if x0 == 0.0 else -1
-            k = np.arange(coef.shape[1])
-            hit = (ty[k] <= y1) & (ty[k + 4] >= y0)
-            coef[i, hit] += shortfall(ty, coef[i], y0, y1, zf)
+            coef[i] = raised(ty, coef[i], y0, y1, zf, np.asarray(hf.y, np.float64))
         elif y0 == y1 and y0 in (0.0, d):
             j = 0 if y0 == 0.0 else -1
-            k = np.arange(coef.shape[0])
-            hit = (tx[k] <= x1) & (tx[k + 4] >= x0)
-            coef[hit, j] += shortfall(tx, coef[:, j], x0, x1, zf)
+            coef[:, j] = raised(tx, coef[:, j], x0, x1, zf, np.asarray(hf.x, np.float64))
     return coef
 
 

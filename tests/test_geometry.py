@@ -542,6 +542,34 @@ def test_a_surface_that_clears_a_wall_sensor_is_fitted_through_its_nodes_beside_
     span = np.linspace(37.0, 43.0, 601)
     assert res.surface.spline.ev(np.zeros_like(span), span).min() >= 10.5 - 1e-6
 
+
+def test_a_plane_at_a_wall_sensors_top_edge_keeps_its_nodes():
+    """The diffuse optimum, the lowest plane that leaves the sensor uncovered, is fitted as it is.
+
+    Its lowest nodes are the sensor's top edge, so the exact fit aims them 0.05 mm below it
+    (a plateau's rim) and the spline dips there; lifting the wall's row by that shortfall
+    moved the plane's nodes by 0.2 mm, raising the coefficients to the floor (the convex
+    hull) by 0.006 mm at most.  A zoo design's box (seed 2, isotropic-wall-0).
+    """
+    from pipeline.ga.fabrication import FabricationLimits
+
+    design = design_from_dict({
+        "name": "plane", "box": {"width": 47.042665445681926, "depth": 27.868138151390347,
+                                 "height": 10.830704708818393},
+        "sensor": {"face": "y1", "center": [38.39997359179344, 6.6879836188137665],
+                   "size": [6.498422825291036, 6.498422825291036]},
+        "source": {"kind": "isotropic"}})
+    x, y = np.linspace(0, 47.042665445681926, 64), np.linspace(0, 27.868138151390347, 64)
+    top = 6.6879836188137665 + 6.498422825291036 / 2
+    z = FabricationLimits.from_design(design, x, y).project(np.full((64, 64), top))
+    hf = Heightfield(x, y, z)
+    floors = sensor_floors(design, hf)
+    assert len(floors) == 1 and z.min() == pytest.approx(top)
+    res = smooth_heightfield(hf, 0.1, design.box.height, floors, 1.0, 50.0, 2.0)
+    assert res.exact and res.departure_max < 0.01
+    span = np.linspace(floors[0][0], floors[0][1], 601)
+    assert res.surface.spline.ev(span, np.full_like(span, y[-1])).min() >= top - 1e-6
+
 #: Three zoo optima (benchmarks/design_zoo.py) with plateaus on the floor, as the exported
 #: parts broke them: the spline tangent to the floor at a plateau's rim (seed 2), a node
 #: 1.7e-7 mm above the floor at a wall (seed 1, with the rim already aimed below), and a

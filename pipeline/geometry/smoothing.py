@@ -282,9 +282,11 @@ def _raise_to_floors(coef: np.ndarray, tx, ty, floors: tuple, hf: Heightfield) -
     optimiser's nodes, which clear the sensor already, it moved wall nodes
     there by up to 0.3 mm, the exact fit missed its tolerance, and the part
     was smoothed instead (by 0.15 mm on one zoo optimum: 9.5 % of a
-    resonance's light).  The shortfall alone moved every node of a plateau
-    that sits on the floor, where the spline rings a few micrometres below it,
-    and broke the exact fit there instead.
+    resonance's light).  The shortfall alone is no better everywhere: on the
+    plane at the sensor's top edge (the diffuse optimum) the exact fit aims
+    the lowest nodes, that edge, RIM_DIP_MM below it as a plateau's rim, and
+    lifting the row by that shortfall moved the plane's nodes by 0.2 mm (the
+    hull: 0.006 mm).
     """
     from scipy.interpolate import BSpline
 

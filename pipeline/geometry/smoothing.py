@@ -266,7 +266,8 @@ def _axis_smoother(nodes: np.ndarray):
     return t, k, B, L
 
 
-def _raise_to_floors(coef: np.ndarray, tx, ty, floors: tuple, hf: Heightfield) -> np.ndarray:
+def _raise_to_floors(coef: np.ndarray, tx, ty, floors: tuple, hf: Heightfield,
+                     z_lo: float = -np.inf, z_hi: float = np.inf) -> np.ndarray:
     """Raise the wall's coefficients so the spline stays >= each floor along it.
 
     On a wall, the clamped spline is the 1-D B-spline of that wall's row (or
@@ -274,7 +275,8 @@ def _raise_to_floors(coef: np.ndarray, tx, ty, floors: tuple, hf: Heightfield) -
     Where the spline already stays at or above the floor over the floor's
     span (sampled FLOOR_SAMPLES times per knot interval) nothing changes.
     Else two raises each hold the floor, and the one that moves the wall's
-    nodes least is taken: every coefficient whose B-spline meets the span
+    face least is taken (the spline clipped to [z_lo, z_hi], as the part
+    carries it, sampled along the whole wall): every coefficient whose B-spline meets the span
     raised to at least the floor (the convex hull), or each of them raised by
     the spline's shortfall (over the span those B-splines sum to one, so the
     span rises by exactly that).  The hull raise alone, applied whether
@@ -286,31 +288,38 @@ def _raise_to_floors(coef: np.ndarray, tx, ty, floors: tuple, hf: Heightfield) -
     plane at the sensor's top edge (the diffuse optimum) the exact fit aims
     the lowest nodes, that edge, RIM_DIP_MM below it as a plateau's rim, and
     lifting the row by that shortfall moved the plane's nodes by 0.2 mm (the
-    hull: 0.006 mm).
+    hull: 0.006 mm); on a plane on the sensors' top edge fitted on a coarse
+    grid, whose spline runs below the clip plane, the shortfall lifted the
+    wall's face 0.4 mm above it between the nodes.
     """
     from scipy.interpolate import BSpline
 
-    def raised(t, row, lo, hi, zf, nodes):
+    def samples(t, lo, hi):
         inner = t[(t > lo) & (t < hi)]
-        u = np.linspace(lo, hi, FLOOR_SAMPLES * (inner.size + 1) + 1)
-        short = float(zf - BSpline(t, row, 3)(u).min())
+        return np.linspace(lo, hi, FLOOR_SAMPLES * (inner.size + 1) + 1)
+
+    def raised(t, row, lo, hi, zf):
+        short = float(zf - BSpline(t, row, 3)(samples(t, lo, hi)).min())
         if short <= 0.0:
             return row
         k = np.arange(row.size)
         hit = (t[k] <= hi) & (t[k + 4] >= lo)
         hull = np.where(hit, np.maximum(row, zf), row)
         uniform = row + short * hit
-        return min((hull, uniform), key=lambda r: np.abs(BSpline(t, r - row, 3)(nodes)).max())
+        wall = samples(t, t[0], t[-1])
+        face = np.clip(BSpline(t, row, 3)(wall), z_lo, z_hi)
+        return min((hull, uniform),
+                   key=lambda r: np.abs(np.clip(BSpline(t, r, 3)(wall), z_lo, z_hi) - face).max())
 
     coef = coef.copy()
     w, d = float(hf.x[-1]), float(hf.y[-1])
     for x0, x1, y0, y1, zf in floors:
         if x0 == x1 and x0 in (0.0, w):
             i = 0 if x0 == 0.0 else -1
-            coef[i] = raised(ty, coef[i], y0, y1, zf, np.asarray(hf.y, np.float64))
+            coef[i] = raised(ty, coef[i], y0, y1, zf)
         elif y0 == y1 and y0 in (0.0, d):
             j = 0 if y0 == 0.0 else -1
-            coef[:, j] = raised(tx, coef[:, j], x0, x1, zf, np.asarray(hf.x, np.float64))
+            coef[:, j] = raised(tx, coef[:, j], x0, x1, zf)
     return coef
 
 
@@ -419,7 +428,7 @@ def _separable_maker(hf: Heightfield, z: np.ndarray, z_lo: float, z_hi: float, f
         if wall_lift is not None:
             coef = wall_lift(coef)
         if raise_floors:
-            coef = _raise_to_floors(coef, ax[0], ay[0], floors, hf)
+            coef = _raise_to_floors(coef, ax[0], ay[0], floors, hf, z_lo, z_hi)
         spline = TensorSpline(ax[0], ay[0], coef, ax[1], ay[1])
         surf = SmoothSurface(spline, z_lo, float(z_hi), tuple(floors), float(lam))
         res = surf.grid(hf.x, hf.y) - z
@@ -582,7 +591,7 @@ def _censored_fit(hf: Heightfield, z: np.ndarray, z_lo: float, z_hi: float, floo
         if hi - lo < 4 * _LOG_LAM_RESOLUTION:
             break
     if floors:
-        coef = _raise_to_floors(coef, ax[0], ay[0], floors, hf)
+        coef = _raise_to_floors(coef, ax[0], ay[0], floors, hf, z_lo, z_hi)
     spline = TensorSpline(ax[0], ay[0], coef, ax[1], ay[1])
     surf = SmoothSurface(spline, z_lo, float(z_hi), tuple(floors), best_lam)
     return surf, surf.grid(hf.x, hf.y) - z

@@ -283,8 +283,8 @@ MUTANTS = [
       ("tests/test_geometry.py",),
       "a sensor floor raises the wall's spline two cells past the sensor even where the fit clears it"),
     M("geometry-floor-raise-by-the-shortfall", "pipeline/geometry/smoothing.py",
-      "        return min((hull, uniform), key=lambda r: np.abs(BSpline(t, r - row, 3)(nodes)).max())",
-      "        return uniform", ("tests/test_geometry.py",),
+      "        return min((hull, uniform),\n", "        return min((uniform, uniform),\n",
+      ("tests/test_geometry.py", "tests/test_geant4_optics.py"),
       "a sensor floor always lifts the wall's spline by its shortfall, moving a plateau on the floor"),
 ]
 

@@ -570,6 +570,23 @@ def test_a_plane_at_a_wall_sensors_top_edge_keeps_its_nodes():
     span = np.linspace(floors[0][0], floors[0][1], 601)
     assert res.surface.spline.ev(span, np.full_like(span, y[-1])).min() >= top - 1e-6
 
+
+def test_a_coarse_plane_on_three_sensors_top_edge_keeps_a_flat_face():
+    """A 9 x 9 plane at the top edge of arapuca-cell's three SiPMs (12.5 mm cells, 6 mm SiPMs).
+
+    Its spline runs below the clip plane between the nodes; lifting the wall's row by the
+    shortfall there raised the face 0.4 mm above the plane (the part failed its face check),
+    where raising the coefficients to the floor keeps it flat.
+    """
+    from pipeline.design import load_design
+
+    d = load_design(Path(__file__).parents[1] / "designs" / "arapuca-cell.toml")
+    d = d.replace(export=dataclasses.replace(d.export, step=False),
+                  geometry=dataclasses.replace(d.geometry, efficiency_photons=0))
+    part = build_part(d, Heightfield.flat(d.box.width, d.box.depth, 10.5, 9, 9))
+    X, Y = np.meshgrid(np.linspace(0, d.box.width, 201), np.linspace(0, d.box.depth, 161))
+    assert np.abs(part.smoothing.surface(X, Y) - 10.5).max() < 1e-6
+
 #: Three zoo optima (benchmarks/design_zoo.py) with plateaus on the floor, as the exported
 #: parts broke them: the spline tangent to the floor at a plateau's rim (seed 2), a node
 #: 1.7e-7 mm above the floor at a wall (seed 1, with the rim already aimed below), and a

@@ -285,7 +285,7 @@ MUTANTS = [
     M("geometry-floor-raise-by-the-shortfall", "pipeline/geometry/smoothing.py",
       "        return min((hull, uniform),\n", "        return min((uniform, uniform),\n",
       ("tests/test_geometry.py", "tests/test_geant4_optics.py"),
-      "a sensor floor always lifts the wall's spline by its shortfall, moving a plateau on the floor"),
+      "a sensor floor always lifts the wall's spline by its shortfall, moving a plane at the sensor's top edge"),
 ]
 
 

@@ -175,10 +175,10 @@ def _first_difference(ref: dict, now: dict) -> str | None:
 
 def _probes_equal(ref: dict, now: dict) -> bool:
     """Whether the heights' probes agree to PROBE_TOLERANCE_MM (a reference without probes: no)."""
-    a, b = ref.get("surface_probes"), now.get("surface_probes")
-    if not isinstance(a, list) or len(a) != PROBES or b is None:
+    a = ref.get("surface_probes")
+    if not isinstance(a, list) or len(a) != PROBES:
         return False
-    return all(abs(float(x) - y) <= PROBE_TOLERANCE_MM for x, y in zip(a, b))
+    return all(abs(float(x) - y) <= PROBE_TOLERANCE_MM for x, y in zip(a, now["surface_probes"]))
 
 
 def _versions_note(ref: dict) -> str:

@@ -286,6 +286,14 @@ MUTANTS = [
       "        return min((hull, uniform),\n", "        return min((uniform, uniform),\n",
       ("tests/test_geometry.py", "tests/test_geant4_optics.py"),
       "a sensor floor always lifts the wall's spline by its shortfall, moving a plane at the sensor's top edge"),
+    M("geometry-exact-fit-loose", "pipeline/geometry/smoothing.py",
+      "EXACT_FITS = (EXACT_FIT_TIGHT_MM, EXACT_FIT_MM)\n", "EXACT_FITS = (EXACT_FIT_MM,)\n",
+      ("tests/test_geometry.py",),
+      "a buildable surface is fitted through its nodes to 5 um only, and a resonance's part loses 2 %"),
+    M("geometry-exact-fit-no-fallback", "pipeline/geometry/stage.py",
+      "            if not sm.exact or sm.exact_fit_mm == fits[-1]:\n", "            if True:\n",
+      ("tests/test_geometry.py",),
+      "a part whose tight fit breaks its STEP is refused instead of fitted to the next tolerance"),
 ]
 
 

@@ -12,7 +12,8 @@ import pytest
 from pipeline.design import design_from_dict
 from pipeline.errors import CheckFailed, DesignError
 from pipeline.geometry.features import hole_polygon_area
-from pipeline.geometry.smoothing import sensor_floors, smooth_heightfield
+from pipeline.geometry.smoothing import (EXACT_FIT_MM, EXACT_FIT_TIGHT_MM, sensor_floors,
+                                         smooth_heightfield)
 from pipeline.geometry.stage import build_part, shape
 from pipeline.surface_io import Heightfield
 
@@ -666,3 +667,49 @@ def test_a_zoo_part_with_a_plateau_on_the_top_exports_one_step_solid(tmp_path):
     assert info["smoothing"]["exact"]
     assert info["step"]["reimported"]["solids"] == 1
     assert abs(info["step"]["volume_vs_stl_rel"]) < 1e-3
+
+
+#: A zoo optimum (seed 2) whose STEP solid is invalid with its face fitted to 0.5 um.
+ZOO_TIGHT_STEP = {
+    "box": {"width": 84.660542200236, "depth": 83.5803514559474, "height": 14.500417651734923},
+    "sensor": {"face": "y1", "center": [71.49685092961892, 7.60967743827891],
+               "size": [8.446432488834322, 8.446432488834322]},
+    "source": {"kind": "isotropic"},
+    "optics": {"max_reflections": 50, "reflectivity": {
+        "reflector": 0.9713639030958797, "walls": 0.919259497537902, "window": 0.9548691375990993}}}
+
+
+def test_a_part_whose_tight_fit_breaks_its_step_is_fitted_to_the_next_tolerance(tmp_path):
+    """Fitted to 0.5 um, the spline bends more between the nodes, and this optimum's STEP
+    solid is invalid (BRepCheck): `pipeline shape` refused the optimiser's own result.  It
+    now fits the face to the next tolerance, 5 um, and records why the first was refused."""
+    design, hf = _zoo_part("zoo2-isotropic-wall-2.npz", ZOO_TIGHT_STEP, step=True)
+    info = shape(design, hf, tmp_path)
+    sm = info["smoothing"]
+    assert sm["exact"] and sm["exact_fit_mm"] == EXACT_FIT_MM
+    assert [fit for fit, _ in sm["exact_fits_refused"]] == [EXACT_FIT_TIGHT_MM]
+    assert "STEP" in sm["exact_fits_refused"][0][1]
+    assert info["step"]["reimported"]["solids"] == 1
+    assert abs(info["step"]["volume_vs_stl_rel"]) < 1e-3
+
+
+def test_a_resonance_keeps_its_light_with_its_face_fitted_to_half_a_micrometre():
+    """arapuca-parallel's default optimum, a radial profile at 0.98, is a resonance: with its
+    face fitted through the nodes to 5 um its part caught 0.961.  Fitted to 0.5 um, the part's
+    face (as the STL carries it) traces what the surface traces, on the same photons."""
+    from pipeline.design import load_design
+    from pipeline.surface_io import load_surface
+    from pipeline.trace.kernel import trace_heightfield
+    from pipeline.trace.scene import Scene
+
+    design = load_design(Path(__file__).resolve().parents[1] / "designs" / "arapuca-parallel.toml")
+    b = design.box
+    hf = load_surface(Path(__file__).parent / "data" / "arapuca-parallel-radial.npz", b.width, b.depth, b.height)
+    part = build_part(design, hf)
+    assert part.smoothing.exact and part.smoothing.exact_fit_mm == EXACT_FIT_TIGHT_MM
+    assert part.smoothing.departure_max <= EXACT_FIT_TIGHT_MM
+    scene = Scene.from_design(design)
+    surface = trace_heightfield(scene, hf, photons=20000, seed=5).efficiency
+    face = trace_heightfield(scene, part.smoothed_heightfield, photons=20000, seed=5).efficiency
+    assert surface > 0.97
+    assert abs(face - surface) < 0.004     # 5 um: 0.9628 against 0.9804

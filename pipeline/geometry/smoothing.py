@@ -46,10 +46,15 @@ _PENALTY_ORDER = 3
 #: STL; snapped onto it within 1e-5 mm, a row of nodes on the floor between higher ones did
 #: the same in another.  10 nm is far below any print or measurement.
 SNAP_MM = 1e-5
-#: An input that is already buildable is fitted through its nodes to within this (mm):
-#: far below any print or mill, and what a resonant design needs (a 0.35 mm rounding
-#: cost one 15 % of its light).
+#: An input that is already buildable is fitted through its nodes to within the first of
+#: these (mm) that the fit meets and the part's STEP takes (`stage.shape` falls back to
+#: the next when the STEP fails).  Both are far below any print or mill; a resonance needs
+#: the first: arapuca-parallel's part catches 0.9610 fitted to 5 um, 0.98 (its surface's
+#: light) fitted to 0.5 um, and a 0.35 mm rounding cost one design 15 % of its light.  The
+#: second stays because the stiffer spline of the first broke one zoo part's STEP.
+EXACT_FIT_TIGHT_MM = 0.0005
 EXACT_FIT_MM = 0.005
+EXACT_FITS = (EXACT_FIT_TIGHT_MM, EXACT_FIT_MM)
 #: The exact fit aims the rim of a plateau on a clip plane this far beyond the plane (mm),
 #: so the spline crosses the plane there instead of touching it: aimed at the plane, the
 #: spline ran tangent to the floor and the booleans left slivers (zoo parts whose STL had
@@ -175,6 +180,8 @@ class SmoothingResult:
     limited_by: str = "departure bounds"   # what set the penalty: the bounds, or max_slope
     max_slope_deg: float | None = None
     exact: bool = False             # the input was buildable as it is: fitted through its nodes
+    exact_fit_mm: float | None = None   # with `exact`: the tolerance the fit met (EXACT_FITS)
+    exact_fits_refused: tuple = ()  # tighter tolerances met but refused downstream, with why
 
     def summary(self) -> dict:
         method = ("penalised bicubic B-spline (a knot per node, integral of the squared 3rd "
@@ -182,12 +189,14 @@ class SmoothingResult:
                   "departure at the nodes within bounds, clipped to [min z, H]")
         if self.exact:
             method = ("already buildable (slope and curvature within the limits): the same spline "
-                      f"fitted through the nodes to {EXACT_FIT_MM:g} mm, the nodes inside plateaus on the clip "
+                      f"fitted through the nodes to {self.exact_fit_mm:g} mm, the nodes inside plateaus on the clip "
                       "planes left to the planes (the fit may pass beyond them there), the plateaus' rims "
                       f"aimed {RIM_DIP_MM:g} mm beyond them, clipped to [min z, H]")
         return {
             "method": method,
             "exact": self.exact,
+            "exact_fit_mm": self.exact_fit_mm,
+            "exact_fits_refused": [list(r) for r in self.exact_fits_refused],
             "tolerance_mm": self.tolerance,
             "tolerance_is": "RMS of the departure at the grid nodes",
             "max_allowed_mm": self.max_allowed,
@@ -508,30 +517,35 @@ def rim_targets(z: np.ndarray, z_lo: float, z_hi: float) -> np.ndarray:
     return target
 
 
-def _exact_fit(hf: Heightfield, z: np.ndarray, z_lo: float, z_hi: float, floors: tuple):
+def _exact_fit(hf: Heightfield, z: np.ndarray, z_lo: float, z_hi: float, floors: tuple,
+               fit_mm: float = EXACT_FIT_MM):
     """Fit an already buildable surface through its nodes: (SmoothSurface, residuals) or None.
 
     Without plateaus on the clip planes, the tensor fit with the largest
-    penalty that keeps every node within EXACT_FIT_MM.  With them,
+    penalty that keeps every node within `fit_mm`.  With them,
     `_censored_fit`.  Either aims at `rim_targets`.
     """
     top = plateau(z >= z_hi - 1e-9)
     bottom = plateau(z <= z_lo + 1e-9)
     target = rim_targets(z, z_lo, z_hi)
     if top.any() or bottom.any():
-        return _censored_fit(hf, z, z_lo, z_hi, floors, top, bottom, target)
+        return _censored_fit(hf, z, z_lo, z_hi, floors, top, bottom, target, fit_mm)
 
     def within(res) -> bool:
-        return np.abs(res).max() <= EXACT_FIT_MM
+        return np.abs(res).max() <= fit_mm
 
     make = _separable_maker(hf, z, z_lo, z_hi, floors, target)
-    surf, res = _largest_penalty(lambda lam: make(lam, raise_floors=bool(floors)), within)
+    fit = lambda lam: make(lam, raise_floors=bool(floors))  # noqa: E731
+    if not within(fit(float(np.exp(_LOG_LAM_LO)))[1]):
+        return None   # even the least penalty misses: the caller tries the next tolerance
+    surf, res = _largest_penalty(fit, within)
     return (surf, res) if within(res) else None
 
 
 def _censored_fit(hf: Heightfield, z: np.ndarray, z_lo: float, z_hi: float, floors: tuple,
-                  top: np.ndarray, bottom: np.ndarray, target: np.ndarray):
-    """The smoothest spline through the free nodes within EXACT_FIT_MM, clip-plane nodes censored.
+                  top: np.ndarray, bottom: np.ndarray, target: np.ndarray,
+                  fit_mm: float = EXACT_FIT_MM):
+    """The smoothest spline through the free nodes within `fit_mm`, clip-plane nodes censored.
 
     A plateau node (`top` / `bottom`, ``(ny, nx)`` masks) at the box top (or
     the lowest height) only asks the spline to be at or above (below) that
@@ -539,7 +553,7 @@ def _censored_fit(hf: Heightfield, z: np.ndarray, z_lo: float, z_hi: float, floo
     spline may run beyond it.  Such nodes get no weight unless the fit would
     break that; then they join the fit (a few passes of an active set).
     The penalty is the largest (bisection on log lambda) that keeps every
-    free node within EXACT_FIT_MM.  Returns (SmoothSurface, residuals) or
+    free node within `fit_mm`.  Returns (SmoothSurface, residuals) or
     None if even the least penalty misses (the caller then smooths).
     """
     import scipy.sparse as sp
@@ -567,13 +581,13 @@ def _censored_fit(hf: Heightfield, z: np.ndarray, z_lo: float, z_hi: float, floo
         weight = (~censored).astype(np.float64)
         for _ in range(8):
             coef, s = fit(lam, weight)
-            broken = (top & (s < z_hi - EXACT_FIT_MM)) | (bottom & (s > z_lo + EXACT_FIT_MM))
+            broken = (top & (s < z_hi - fit_mm)) | (bottom & (s > z_lo + fit_mm))
             broken &= weight == 0
             if not broken.any():
                 break
             weight[broken] = 1.0
         free = weight > 0
-        ok = not free.any() or np.abs(s - target)[free].max() <= EXACT_FIT_MM
+        ok = not free.any() or np.abs(s - target)[free].max() <= fit_mm
         return ok, coef
 
     lo, hi = _LOG_LAM_LO, _LOG_LAM_HI
@@ -600,7 +614,8 @@ def _censored_fit(hf: Heightfield, z: np.ndarray, z_lo: float, z_hi: float, floo
 def smooth_heightfield(hf: Heightfield, tolerance: float, z_hi: float,
                        floors: tuple = (), max_departure: float | None = None,
                        max_slope_deg: float | None = None,
-                       min_radius: float | None = None) -> SmoothingResult:
+                       min_radius: float | None = None,
+                       exact_fits: tuple = EXACT_FITS) -> SmoothingResult:
     """Fit the smoothest P-spline whose node departures meet both bounds.
 
     Parameters
@@ -625,14 +640,17 @@ def smooth_heightfield(hf: Heightfield, tolerance: float, z_hi: float,
         optimiser's surfaces) is not smoothed but fitted through its nodes
         (`_censored_fit`), since smoothing it could only move it off its
         optimum.
+    exact_fits : tuple of mm
+        The node tolerances that fit tries, tightest first (`EXACT_FITS`).
     """
     z = np.asarray(hf.z, np.float64)
     max_departure = float(tolerance if max_departure is None else max_departure)
     z_lo = float(z.min())
     clipped = {"ceiling": float(np.mean(z >= z_hi - 1e-9)), "floor": float(np.mean(z <= z_lo + 1e-9))}
     make = _separable_maker(hf, z, z_lo, z_hi, floors)
-    if is_buildable(hf, z_hi, max_slope_deg, min_radius):
-        exact = _exact_fit(hf, z, z_lo, z_hi, floors)
+    buildable = is_buildable(hf, z_hi, max_slope_deg, min_radius)
+    for fit_mm in exact_fits if buildable else ():
+        exact = _exact_fit(hf, z, z_lo, z_hi, floors, fit_mm)
         if exact is not None:
             surf, res = exact
             dep = np.abs(res)
@@ -641,7 +659,8 @@ def smooth_heightfield(hf: Heightfield, tolerance: float, z_hi: float,
                 surf, float(dep.max()), float(np.sqrt(np.mean(res**2))), float(tolerance), max_departure,
                 float(np.mean(dep > tolerance)),
                 (float(hf.x[i]), float(hf.y[j]), float(z[j, i]), float(z[j, i] + res[j, i])), clipped,
-                "already buildable: fitted through the nodes", max_slope_deg, exact=True)
+                "already buildable: fitted through the nodes", max_slope_deg, exact=True,
+                exact_fit_mm=float(fit_mm))
 
     def ok(res) -> bool:
         return np.sqrt(np.mean(res**2)) <= tolerance and np.abs(res).max() <= max_departure

@@ -11,10 +11,12 @@ mix of old and new outputs.
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import functools
 import hashlib
 import json
 import logging
+import tempfile
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -27,7 +29,8 @@ from pipeline.geometry.features import Layout, make_layout
 from pipeline.geometry.heightmesh import (adaptive_triangulation, cell_chord_errors, refine_axis,
                                           triangle_chord_errors)
 from pipeline.geometry.shell import measured_thickness, offset_back
-from pipeline.geometry.smoothing import SNAP_MM, SmoothingResult, sensor_floors, smooth_heightfield
+from pipeline.geometry.smoothing import (EXACT_FITS, SNAP_MM, SmoothingResult, sensor_floors,
+                                         smooth_heightfield)
 from pipeline.surface_io import Heightfield, validate_heightfield
 
 log = logging.getLogger(__name__)
@@ -199,8 +202,11 @@ def mesh_face(surface, hf: Heightfield, tolerance: float, max_refine: int, sourc
     return FaceMesh(v, faces, factors, float(tri_err.max()))
 
 
-def build_part(design, hf: Heightfield, source: str = "<surface>") -> Part:
+def build_part(design, hf: Heightfield, source: str = "<surface>", exact_fits: tuple = EXACT_FITS) -> Part:
     """Smooth `hf`, build the solid part and check it (no files).
+
+    `exact_fits`: the node tolerances an already buildable surface is fitted
+    to, tightest first (`smoothing.EXACT_FITS`).
 
     Raises
     ------
@@ -209,21 +215,39 @@ def build_part(design, hf: Heightfield, source: str = "<surface>") -> Part:
     CheckFailed
         A geometry check failed (exit 1): the message names the step.
     """
+    hf = _checked_input(design, hf, source)
+    t0 = time.perf_counter()
+    sm = smooth_for_part(design, hf, exact_fits)
+    return solid_part(design, hf, sm, time.perf_counter() - t0)
+
+
+def _checked_input(design, hf: Heightfield, source: str) -> Heightfield:
+    from pipeline.design import check_reflector_clear
+
+    box = design.box
+    hf = validate_heightfield(hf, box.width, box.depth, box.height, source)
+    check_reflector_clear(design, float(hf.z.min()), source, "z")
+    return hf
+
+
+def smooth_for_part(design, hf: Heightfield, exact_fits: tuple = EXACT_FITS) -> SmoothingResult:
+    """The smoothed (or exactly fitted) optical face of `design`'s part from a checked `hf`."""
+    g = design.geometry
+    return smooth_heightfield(hf, g.smoothing_tolerance, design.box.height, sensor_floors(design, hf),
+                              g.smoothing_max, g.max_slope, g.min_radius, exact_fits)
+
+
+def solid_part(design, hf: Heightfield, sm: SmoothingResult, smoothing_s: float = 0.0) -> Part:
+    """The solid part around the face `sm` of the checked `hf`, checked (no files); see `build_part`."""
     from pipeline.geometry.solid import build_solid, inset_grid, to_trimesh
     from pipeline.geometry.solid_checks import check_mesh, check_min_wall
 
     g, box = design.geometry, design.box
-    W, D, H = box.width, box.depth, box.height
-    hf = validate_heightfield(hf, W, D, H, source)
-    from pipeline.design import check_reflector_clear
-
-    check_reflector_clear(design, float(hf.z.min()), source, "z")
+    W, D = box.width, box.depth
     timings = {}
     t0 = time.perf_counter()
-    sm = smooth_heightfield(hf, g.smoothing_tolerance, H, sensor_floors(design, hf), g.smoothing_max,
-                            g.max_slope, g.min_radius)
     face = mesh_face(sm.surface, hf, g.mesh_tolerance, g.max_refine, design.path)
-    timings["smoothing_s"] = time.perf_counter() - t0
+    timings["smoothing_s"] = smoothing_s + time.perf_counter() - t0
 
     t0 = time.perf_counter()
     half = g.lip_width / 2
@@ -349,7 +373,9 @@ def shape(design, hf: Heightfield, out_dir, source: str = "<surface>") -> dict:
 
     ex, g = design.export, design.geometry
     out_dir = Path(out_dir)
-    part = build_part(design, hf, source)
+    hf = _checked_input(design, hf, source)
+    with tempfile.TemporaryDirectory(prefix="pipeline-step-") as scratch:
+        part, step = _part_and_step(design, hf, ex, Path(scratch))
     mesh, L = part.mesh, part.layout
     timings = dict(part.timings)
 
@@ -378,7 +404,6 @@ def shape(design, hf: Heightfield, out_dir, source: str = "<surface>") -> dict:
             blobs["trap_dichroic"] = gdml.dichroic_table(design)
     timings["gdml_s"] = time.perf_counter() - t0
 
-    hf_valid = validate_heightfield(hf, design.box.width, design.box.depth, design.box.height, source)
     info = {
         "design": design.name,
         "surface": str(source),
@@ -412,9 +437,11 @@ def shape(design, hf: Heightfield, out_dir, source: str = "<surface>") -> dict:
             with writing(out_dir / FILES[k]):
                 tmp[k].write_bytes(data)
         if ex.step:
-            info["step"], timings["step_s"] = _export_step(part, tmp["step"], ex, info["volume_mm3"])
+            step_bytes, info["step"], timings["step_s"] = step
+            with writing(out_dir / FILES["step"]):
+                tmp["step"].write_bytes(step_bytes)
         t0 = time.perf_counter()
-        info["efficiency"] = _efficiency(design, hf_valid, part)
+        info["efficiency"] = _efficiency(design, hf, part)
         timings["efficiency_s"] = time.perf_counter() - t0
         info["files"] = {k: _file_entry(out_dir / FILES[k], tmp[k].read_bytes()) for k in tmp}
         info["timings_s"] = timings
@@ -424,7 +451,39 @@ def shape(design, hf: Heightfield, out_dir, source: str = "<surface>") -> dict:
     return info
 
 
-def _export_step(part: Part, path: Path, ex, mesh_volume: float) -> tuple[dict, float]:
+def _part_and_step(design, hf: Heightfield, ex, scratch: Path):
+    """The part and its checked STEP (bytes, record, seconds; None without `export.step`).
+
+    The face is fitted to the tightest of EXACT_FITS that makes a valid part
+    and STEP: a tighter fit's spline bends more between the nodes, and on one
+    zoo surface its STEP solid was invalid where the next fit's was not.  A
+    tolerance given up is recorded, with the check that refused it, in the
+    smoothing record.  The last tolerance's failure is raised as it is.
+    """
+    fits, refused = EXACT_FITS, []
+    while True:
+        t0 = time.perf_counter()
+        sm = smooth_for_part(design, hf, fits)
+        try:
+            part = solid_part(design, hf, sm, time.perf_counter() - t0)
+            step = None
+            if ex.step:
+                step = _export_step(part, scratch / FILES["step"], ex, part.info["volume_mm3"])
+        except (CheckFailed, InputError) as err:   # InputError: the face's mesh refinement
+            if not sm.exact or sm.exact_fit_mm == fits[-1]:
+                raise
+            log.warning("the exact fit to %g mm was refused (%s); fitting to the next tolerance",
+                        sm.exact_fit_mm, err)
+            refused.append((sm.exact_fit_mm, str(err)))
+            fits = fits[fits.index(sm.exact_fit_mm) + 1:]
+            continue
+        if refused:
+            part = dataclasses.replace(part, smoothing=dataclasses.replace(
+                sm, exact_fits_refused=tuple(refused)))
+        return part, step
+
+
+def _export_step(part: Part, path: Path, ex, mesh_volume: float) -> tuple[bytes, dict, float]:
     from pipeline.geometry.export_step import build_step_solid, read_step_check, step_volume, write_step
 
     t0 = time.perf_counter()
@@ -437,8 +496,8 @@ def _export_step(part: Part, path: Path, ex, mesh_volume: float) -> tuple[dict, 
         raise CheckFailed(f"geometry: STEP volume {back['volume_mm3']:.6g} mm^3 differs from the STL's "
                           f"{mesh_volume:.6g} mm^3 by {100 * rel:+.2f} % "
                           f"(export.step_volume_tolerance {100 * ex.step_volume_tolerance:g} %)")
-    return ({"surfaces": fits, "volume_mm3": built, "reimported": back,
-             "volume_vs_stl_rel": rel, "unit": "mm"}, time.perf_counter() - t0)
+    return (path.read_bytes(), {"surfaces": fits, "volume_mm3": built, "reimported": back,
+                                "volume_vs_stl_rel": rel, "unit": "mm"}, time.perf_counter() - t0)
 
 
 def _efficiency(design, hf: Heightfield, part: Part) -> dict:

@@ -294,6 +294,10 @@ MUTANTS = [
       "            if not sm.exact or sm.exact_fit_mm == fits[-1]:\n", "            if True:\n",
       ("tests/test_geometry.py",),
       "a part whose tight fit breaks its STEP is refused instead of fitted to the next tolerance"),
+    M("geometry-no-face-loss-note", "pipeline/geometry/stage.py",
+      "    if a[\"efficiency\"] - b[\"efficiency\"] <= allowed:\n", "    if True:\n",
+      ("tests/test_geometry.py",),
+      "a part whose face loses more light than verify allows is shaped without saying so"),
 ]
 
 

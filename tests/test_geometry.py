@@ -693,6 +693,30 @@ def test_a_part_whose_tight_fit_breaks_its_step_is_fitted_to_the_next_tolerance(
     assert abs(info["step"]["volume_vs_stl_rel"]) < 1e-3
 
 
+#: A zoo optimum (seed 2, perfect mirrors) whose resonance is in the 64 x 64 grid's facets.
+ZOO_FACET_RESONANCE = {
+    "box": {"width": 147.10466466757453, "depth": 117.09987413483358, "height": 48.453897047370255},
+    "sensor": {"face": "x1", "center": [23.362160367511592, 11.933958639494481],
+               "size": [9.892949827937683, 9.892949827937683]},
+    "source": {"kind": "parallel"},
+    "optics": {"max_reflections": 50, "reflectivity": {"reflector": 1.0, "walls": 1.0, "window": 1.0}}}
+
+
+def test_a_part_that_loses_its_surfaces_light_says_where_it_went(tmp_path, caplog):
+    """Fitted through its nodes to 0.5 um, this optimum's part still catches 0.957 against
+    0.986: the light was in the flat facets between the nodes.  `pipeline shape` says so,
+    by verify's own rule, instead of leaving the user a bare verify failure."""
+    design, hf = _zoo_part("zoo2p-parallel-wall-2.npz", ZOO_FACET_RESONANCE, step=False)
+    design = design.replace(geometry=dataclasses.replace(design.geometry, efficiency_photons=20000))
+    with caplog.at_level("WARNING", logger="pipeline.geometry.stage"):
+        info = shape(design, hf, tmp_path)
+    eff = info["efficiency"]
+    assert info["smoothing"]["exact_fit_mm"] == EXACT_FIT_TIGHT_MM
+    assert eff["smoothed"]["efficiency"] < 0.98 * eff["optimised"]["efficiency"]
+    assert "facets" in eff["difference"]["note"] and "surface.nx" in eff["difference"]["note"]
+    assert any("facets" in r.getMessage() for r in caplog.records)
+
+
 def test_a_resonance_keeps_its_light_with_its_face_fitted_to_half_a_micrometre():
     """arapuca-parallel's default optimum, a radial profile at 0.98, is a resonance: with its
     face fitted through the nodes to 5 um its part caught 0.961.  Fitted to 0.5 um, the part's

@@ -53,6 +53,7 @@ def test_good_part_passes_and_writes_verify_json(good, capsys):
     geometry = json.loads((folder / "geometry.json").read_text())["efficiency"]
     for face in ("optimised", "smoothed"):
         assert geometry[face]["fates"]["photons"] == geometry[face]["photons"]
+    assert "note" not in geometry["difference"]      # a part that passes has no loss to explain
 
 
 def test_step_part_passes(good, tmp_path):

@@ -512,7 +512,36 @@ def _efficiency(design, hf: Heightfield, part: Part) -> dict:
                                         "(the kernel's diagonal split)")
         out["smoothed"]["grid_vs_smoothed_max_mm"] = chord_error(part.smoothing.surface, smoothed.x,
                                                                  smoothed.y, smoothed.z)
+        note = _face_loss_note(design, out, part.smoothing)
+        if note:
+            out["difference"]["note"] = note
+            log.warning(note)
     return out
+
+
+def _face_loss_note(design, eff: dict, sm: SmoothingResult) -> str | None:
+    """Why the part's face loses more light than `pipeline verify` will allow, or None.
+
+    The same rule as verify's efficiency check (`verify.max_loss` of the
+    optimised surface plus `verify.tolerance` combined standard errors), on
+    the kernel's two traces of the same photons, so a user learns at shape
+    time what the verify will say, and where the light went.
+    """
+    a, b = eff["optimised"], eff["smoothed"]
+    v = design.verify
+    allowed = v.tolerance * float(np.hypot(a["stderr"], b["stderr"])) + v.max_loss * a["efficiency"]
+    if a["efficiency"] - b["efficiency"] <= allowed:
+        return None
+    loss = 1.0 - b["efficiency"] / a["efficiency"]
+    head = (f"the part's face catches {100 * loss:.1f} % less light than the optimised surface "
+            f"({b['efficiency']:.4f} against {a['efficiency']:.4f}, same photons), more than "
+            f"`pipeline verify` allows: ")
+    if sm.exact:
+        return head + (f"the face passes through every node to {sm.exact_fit_mm:g} mm, so the light was in the "
+                       "grid's flat facets between them, which a smooth part does not have; optimise on a "
+                       "finer grid (surface.nx, surface.ny) or with the robust objective (docs/tolerance.md)")
+    return head + (f"the smoothing moved the surface by up to {sm.departure_max:.3g} mm "
+                   "(geometry.smoothing_tolerance, smoothing_max)")
 
 
 def _lip_engagement(part: Part) -> dict:

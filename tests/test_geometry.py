@@ -686,6 +686,8 @@ def test_a_part_whose_tight_fit_breaks_its_step_is_fitted_to_the_next_tolerance(
     design, hf = _zoo_part("zoo2-isotropic-wall-2.npz", ZOO_TIGHT_STEP, step=True)
     info = shape(design, hf, tmp_path)
     sm = info["smoothing"]
+    if sm["exact_fit_mm"] == EXACT_FIT_TIGHT_MM:   # OCC is not pinned: a later one may build it
+        pytest.skip("this OCC version makes a valid STEP of the 0.5 um fit: no fallback to test")
     assert sm["exact"] and sm["exact_fit_mm"] == EXACT_FIT_MM
     assert [fit for fit, _ in sm["exact_fits_refused"]] == [EXACT_FIT_TIGHT_MM]
     assert "STEP" in sm["exact_fits_refused"][0][1]

@@ -295,7 +295,7 @@ MUTANTS = [
       ("tests/test_geometry.py",),
       "a part whose tight fit breaks its STEP is refused instead of fitted to the next tolerance"),
     M("geometry-no-face-loss-note", "pipeline/geometry/stage.py",
-      "    if a[\"efficiency\"] - b[\"efficiency\"] <= allowed:\n", "    if True:\n",
+      "    if a[\"efficiency\"] - b[\"efficiency\"] <= allowed_shortfall(", "    if True or (",
       ("tests/test_geometry.py",),
       "a part whose face loses more light than verify allows is shaped without saying so"),
 ]

@@ -47,8 +47,8 @@ _PENALTY_ORDER = 3
 #: the same in another.  10 nm is far below any print or measurement.
 SNAP_MM = 1e-5
 #: An input that is already buildable is fitted through its nodes to within the first of
-#: these (mm) that the fit meets and the part's STEP takes (`stage.shape` falls back to
-#: the next when the STEP fails).  Both are far below any print or mill; a resonance needs
+#: these (mm) that the fit meets and whose part and STEP pass their checks (`stage.shape`
+#: falls back to the next when one fails).  Both are far below any print or mill; a resonance needs
 #: the first: arapuca-parallel's part catches 0.9610 fitted to 5 um, 0.98 (its surface's
 #: light) fitted to 0.5 um, and a 0.35 mm rounding cost one design 15 % of its light.  The
 #: second stays because the stiffer spline of the first broke one zoo part's STEP.

@@ -527,10 +527,11 @@ def _face_loss_note(design, eff: dict, sm: SmoothingResult) -> str | None:
     the kernel's two traces of the same photons, so a user learns at shape
     time what the verify will say, and where the light went.
     """
+    from pipeline.verify.report_json import allowed_shortfall
+
     a, b = eff["optimised"], eff["smoothed"]
-    v = design.verify
-    allowed = v.tolerance * float(np.hypot(a["stderr"], b["stderr"])) + v.max_loss * a["efficiency"]
-    if a["efficiency"] - b["efficiency"] <= allowed:
+    if a["efficiency"] - b["efficiency"] <= allowed_shortfall(design.verify, a["efficiency"], a["stderr"],
+                                                              b["stderr"]):
         return None
     loss = 1.0 - b["efficiency"] / a["efficiency"]
     head = (f"the part's face catches {100 * loss:.1f} % less light than the optimised surface "

@@ -15,6 +15,14 @@ CHECKS = ("efficiency", "engines_agree", "watertight", "volume", "one_body", "ge
 ENGINE_NAMES = {"mesh": "mesh (Embree)", "geant4": "geant4"}
 
 
+def allowed_shortfall(settings, claimed: float, claimed_err: float, err: float) -> float:
+    """How far a part may fall short of its claim: `max_loss` of it plus `tolerance` combined errors.
+
+    `settings`: VerifySettings.  `pipeline shape` applies the same rule to its own two traces.
+    """
+    return settings.tolerance * math.hypot(err, claimed_err) + settings.max_loss * claimed
+
+
 def efficiency_checks(result, claims: dict, settings) -> dict:
     """The re-traced efficiency against the claims, as checks.
 
@@ -34,7 +42,7 @@ def efficiency_checks(result, claims: dict, settings) -> dict:
     else:
         z = z_score(eff, err, c["efficiency"], c["stderr"])
         claimed = c["efficiency"]
-        allowed = tol * math.hypot(err, c["stderr"]) + settings.max_loss * claimed
+        allowed = allowed_shortfall(settings, claimed, c["stderr"], err)
         # value and limit as relative changes, so that "value >= limit" is the rule
         change = (eff - claimed) / claimed if claimed > 0 else 0.0
         limit = -allowed / claimed if claimed > 0 else -allowed

@@ -290,6 +290,38 @@ def test_diffuse_light_refines_first_in_the_middle_chromosome(tmp_path, kind):
         assert len(refine) >= 2 and "middle" in refine[0] and "middle" not in refine[1]
 
 
+@pytest.mark.parametrize("kind, efficiency, grows", [("isotropic", 0.02, True), ("isotropic", 0.3, False),
+                                                     ("lambertian", 0.0, True), ("parallel", 0.02, False)])
+def test_a_faint_cells_plane_scan_traces_each_plane_on_enough_photons(kind, efficiency, grows):
+    # on a faint cell 8 x photons leave a plane's efficiency 5-10 % noisy and the scan's
+    # argmax fell on planes 4-25 % below the best one: for diffuse light both passes trace
+    # each plane on as many photons as bring the best screened plane to PLANE_REL_NOISE;
+    # a parallel beam's planes are never its result and keep the scan's photons
+    from pipeline.ga.portfolio import PLANE_MAX_PHOTONS, PLANE_PHOTONS, PLANE_REL_NOISE, Portfolio
+
+    design = design_from_dict(CELL | {"source": {"kind": kind}}, "cell")
+    opt = Portfolio(design, *_grid(design, 16), np.random.default_rng(1))
+    screen = opt.ask()
+    fitness = np.full(len(screen.heights), 0.9 * efficiency)
+    flat = np.flatnonzero(np.all(np.abs(opt._pending["genes"][:, 1:opt.coarse.size]) < 1e-9, axis=1))
+    fitness[flat[2]] = efficiency                         # the best screened plane
+    fitness[~np.isin(np.arange(fitness.size), flat)] = 1.0   # curved surfaces do not count
+    opt.tell(np.repeat(fitness[:, None], opt.batches, axis=1))
+    assert opt.phase == "planes"
+    base = PLANE_PHOTONS * opt.max_photons
+    if not grows:
+        wanted = base
+    elif efficiency == 0:
+        wanted = PLANE_MAX_PHOTONS * opt.max_photons
+    else:
+        wanted = (1 - efficiency) / (efficiency * PLANE_REL_NOISE**2)
+    for _ in range(2):                                    # both passes
+        req = opt.ask()
+        assert req.photons == pytest.approx(wanted, abs=opt.batches)
+        opt.tell(np.full((len(req.heights), opt.batches), efficiency))
+    assert opt.phase == "search" and opt.log[-1]["photons"] == req.photons
+
+
 @pytest.mark.parametrize("scan_gain, expect", [(0.001, 10.5), (0.02, 10.7)])
 def test_the_final_race_keeps_the_sensor_top_plane_unless_a_plane_beats_it(scan_gain, expect):
     # planes a few tenths of a mm apart differ by less than the race resolves: the plane at
@@ -314,7 +346,51 @@ def test_the_final_race_keeps_the_sensor_top_plane_unless_a_plane_beats_it(scan_
     own = rng.normal(0.0, 0.004, (3, 40))               # a 0.001 gain is about 1 paired SE
     opt.race.add_round(np.array([0.100, 0.1225 + scan_gain, 0.1225])[:, None] + common + own)
     opt._finish_race()
+    while opt.phase == "final":                          # undecided: the two race on alone, level
+        opt.ask()
+        opt.tell((0.1225 + rng.normal(0.0, 0.004, (1, 40)) + rng.normal(0.0, 0.004, (2, 40)))
+                 [:int(opt.race.alive.sum())])
     assert opt.phase == "done" and opt.best_genes[0] == pytest.approx(expect)
+
+
+@pytest.mark.parametrize("duel_gain, expect", [(0.002, 9.0), (0.0, 10.5)])
+def test_an_undecided_final_race_lets_its_leader_race_the_plane_alone(duel_gain, expect):
+    # after its four rounds a dozen candidates can leave the leader short of the corrected
+    # level against the plane although it is ahead: the two race on alone (more photons
+    # each round) and the leader wins once it is clear, else the plane stays the result
+    from pipeline.ga.portfolio import FINAL_DUEL_ROUNDS, RACE_ROUNDS, Portfolio
+    from pipeline.ga.race import Race, paired_difference
+
+    design = design_from_dict(CELL | {"source": {"kind": "isotropic"}}, "cell")
+    opt = Portfolio(design, *_grid(design), np.random.default_rng(1))
+    opt.plane_genes = opt.plane_genes.copy()
+    opt.plane_genes[0] = 10.7
+    planes, labels = opt._final_planes()
+    refined = planes[:1].copy()
+    refined[0, 0], refined[0, 1] = 9.0, 0.5
+    opt.phase = "final"
+    opt.cand_genes, opt.cand_labels = np.concatenate([refined, planes]), ["refine 1: mean"] + labels
+    opt.race, opt.race_photons = Race(3), 4000
+    rng = np.random.default_rng(11)
+
+    def round_of(gain, alive):
+        common = rng.normal(0.0, 0.004, 10)
+        means = np.array([0.1225 + gain, 0.1125, 0.1225])        # leader, best plane, sensor-top plane
+        return (means[:, None] + common + rng.normal(0.0, 0.003, (3, 10)))[alive]
+
+    for _ in range(RACE_ROUNDS):
+        opt._race_round(round_of(0.0012, opt.race.alive.copy()))
+    z = paired_difference(opt.race.batches[0], opt.race.batches[2])["z"]
+    assert 0 < z < 2.24 and opt.phase == "final"          # ahead, not beyond norm.isf(0.025 / 2)
+    assert list(np.flatnonzero(opt.race.alive)) == [0, 2]  # the leader and the incumbent, alone
+    for _ in range(FINAL_DUEL_ROUNDS):
+        if opt.phase != "final":
+            break
+        req = opt.ask()
+        assert len(req.heights) == 2 and req.photons > 4000
+        opt.tell(round_of(duel_gain, opt.race.alive.copy()))
+    assert opt.phase == "done" and opt.best_genes[0] == pytest.approx(expect)
+    assert opt.log[-1]["rounds"] <= RACE_ROUNDS + FINAL_DUEL_ROUNDS
 
 
 def test_a_portfolio_restored_in_its_middle_run_asks_exactly_what_the_original_asks():

@@ -8,7 +8,8 @@ measured on the generated zoo (benchmarks/design_zoo.py, docs/results.md).
    each wall sensor) and a Latin hypercube of random quadratics, traced on
    cheap photons (`photons / 4`) on common random numbers.
 2. **Plane scan.**  The best plane's height, scanned on common photons (two
-   passes of `PLANE_LEVELS` heights).
+   passes of `PLANE_LEVELS` heights; for a faint diffuse cell on more photons,
+   enough to resolve its planes).
 3. **Radial runs** (a directed beam and a wall sensor).  CMA-ES over each
    wall sensor's radial profile (`radial.py`: a ceiling symmetric about the
    sensor's foot sends every photon of the beam towards it), twice per
@@ -34,7 +35,8 @@ measured on the generated zoo (benchmarks/design_zoo.py, docs/results.md).
 7. **Final race.**  The refined mean and best, the first race's winner and
    the planes (the scan's best, each wall sensor's top edge) race on fresh
    photons; the plane at the highest wall sensor top (else the best plane)
-   is kept unless a challenger beats it, and the winner is the result,
+   is kept unless a challenger beats it (an undecided leader first races it
+   alone for up to `FINAL_DUEL_ROUNDS` more rounds), and the winner is the result,
    and its race estimate (photons that did not choose it) is the selection
    fitness reported.
 
@@ -103,6 +105,15 @@ MIDDLE_SHARE = 0.5
 #: screen's noise, and a scan on common photons compares them as pairs.
 PLANE_LEVELS = 16
 PLANE_PHOTONS = 8
+#: Diffuse light: when the best screened plane catches so little light that
+#: `PLANE_PHOTONS` x `photons` would leave a plane's efficiency a relative standard error
+#: above PLANE_REL_NOISE, the scan traces each plane on as many photons as bring it to
+#: that (binomial; at most PLANE_MAX_PHOTONS x `photons`).  Planes cost the kernel a fifth
+#: of what curved surfaces do, and on faint cells (efficiency 0.01-0.04) the scan at 8 x
+#: chose planes 4-25 % below the best one (docs/optimizer.md).  A parallel beam's planes
+#: are never its result and keep the 8 x.
+PLANE_REL_NOISE = 0.02
+PLANE_MAX_PHOTONS = 64
 #: Every this-many-th run is a wide run from the best so far with twice the population
 #: (doubling every second wide run), its step alternating WIDE_STEP and a third of it.
 WIDE_EVERY = 4
@@ -162,6 +173,12 @@ GUIDE_STEPS = (0.05, 0.25, 0.02)
 #: Race photons in the first round, as a multiple of `photons`; rounds double it.
 RACE_PHOTONS = 2
 RACE_ROUNDS = 4
+#: The final race: when after its rounds the leader has not beaten the incumbent plane at
+#: the corrected level and the plane is still in the race, the two race on alone for up to
+#: this many rounds more (the photons doubling) before the plane is kept.  A race of a dozen
+#: candidates ends its four rounds undecided even where every curved one is ahead: on a
+#: zoo cell the leader, 11 % above the plane (z = 2.8 against 2.89), lost it to the plane.
+FINAL_DUEL_ROUNDS = 2
 
 
 @dataclass(frozen=True)
@@ -338,8 +355,7 @@ class Portfolio:
             genes = self._screen_genes()
             return self._request(genes, False, self.min_photons, common)
         if self.phase == "planes":
-            return self._request(self._plane_genes(), False,
-                                 _photons(PLANE_PHOTONS * self.max_photons, self.batches), common)
+            return self._request(self._plane_genes(), False, self._plane_photons(), common)
         if self.phase in ("search", "refine"):
             if self.es is None:
                 self._start_run()
@@ -432,8 +448,21 @@ class Portfolio:
         self.plane_pass += 1
         if self.plane_pass == 2:
             self.log.append({"phase": "planes", "run": "plane scan", "height": float(self.plane_genes[0]),
-                             "fitness": self.plane_fitness})
+                             "fitness": self.plane_fitness, "photons": self._plane_photons()})
             self.phase = "search"
+
+    def _plane_photons(self) -> int:
+        """The plane scan's photons per plane: `PLANE_PHOTONS` x `photons`, or for diffuse light
+        as many as bring the best screened plane to PLANE_REL_NOISE (binomial), within the cap."""
+        base = _photons(PLANE_PHOTONS * self.max_photons, self.batches)
+        planes = np.all(np.abs(self.screen_genes[:, 1:self.coarse.size]) < 1e-9, axis=1)
+        if not self.diffuse or not planes.any():
+            return base
+        e = float(self.screen_fitness[planes].max())
+        cap = _photons(PLANE_MAX_PHOTONS * self.max_photons, self.batches)
+        if e <= 0.0:
+            return cap
+        return max(base, min(cap, _photons((1.0 - e) / (e * PLANE_REL_NOISE**2), self.batches)))
 
     def _distinct(self, order: np.ndarray) -> list[int]:
         """Screened indices, best first, skipping surfaces close to a better one."""
@@ -757,8 +786,15 @@ class Portfolio:
             plane = self._incumbent_plane(first)
             z = float(norm.isf(PLANE_ALPHA / max(len(self.cand_genes) - 1, 1)))
             lead = self.race.leader_over(plane, z)
+            leader = self.race.leader()
+            if lead == plane != leader and self.race.rounds < RACE_ROUNDS + FINAL_DUEL_ROUNDS:
+                duel = np.zeros_like(self.race.alive)
+                duel[[leader, plane]] = True
+                self.race.alive = duel             # undecided: the leader and the plane race on
+                return
         est = self.race.estimates()
         self.log.append({"phase": self.phase, "run": "race", "winner": self.cand_labels[lead],
+                         "rounds": self.race.rounds,
                          "estimates": {lab: (None if np.isnan(e) else float(e))
                                        for lab, e in zip(self.cand_labels, est)}})
         self._set_best(self.cand_genes[lead], float(est[lead]))

@@ -322,11 +322,9 @@ def test_a_faint_cells_plane_scan_traces_each_plane_on_enough_photons(kind, effi
     assert opt.phase == "search" and opt.log[-1]["photons"] == req.photons
 
 
-@pytest.mark.parametrize("scan_gain, expect", [(0.001, 10.5), (0.02, 10.7)])
-def test_the_final_race_keeps_the_sensor_top_plane_unless_a_plane_beats_it(scan_gain, expect):
-    # planes a few tenths of a mm apart differ by less than the race resolves: the plane at
-    # the wall sensor's top (10.5 mm here) is the incumbent, and the scan's best plane
-    # (10.7 mm) must beat it like any challenger
+def _final_race_of_a_tilt_and_two_planes():
+    """A portfolio in its final race: a tilted refine result at 9 mm, the scan's best plane
+    (10.7 mm) and the plane at the wall sensor's top edge (10.5 mm), nothing traced yet."""
     from pipeline.ga.portfolio import Portfolio
     from pipeline.ga.race import Race
 
@@ -335,12 +333,21 @@ def test_the_final_race_keeps_the_sensor_top_plane_unless_a_plane_beats_it(scan_
     opt.plane_genes = opt.plane_genes.copy()
     opt.plane_genes[0] = 10.7
     planes, labels = opt._final_planes()
-    assert labels == ["best plane", "plane at sensor top 10.50 mm"]
     refined = planes[:1].copy()
     refined[0, 0], refined[0, 1] = 9.0, 0.5
     opt.phase = "final"
     opt.cand_genes, opt.cand_labels = np.concatenate([refined, planes]), ["refine 1: mean"] + labels
     opt.race = Race(3)
+    return opt
+
+
+@pytest.mark.parametrize("scan_gain, expect", [(0.001, 10.5), (0.02, 10.7)])
+def test_the_final_race_keeps_the_sensor_top_plane_unless_a_plane_beats_it(scan_gain, expect):
+    # planes a few tenths of a mm apart differ by less than the race resolves: the plane at
+    # the wall sensor's top (10.5 mm here) is the incumbent, and the scan's best plane
+    # (10.7 mm) must beat it like any challenger
+    opt = _final_race_of_a_tilt_and_two_planes()
+    assert opt.cand_labels[1:] == ["best plane", "plane at sensor top 10.50 mm"]
     rng = np.random.default_rng(4)
     common = rng.normal(0.0, 0.004, 40)                  # paired: the same photons for all three
     own = rng.normal(0.0, 0.004, (3, 40))               # a 0.001 gain is about 1 paired SE
@@ -358,19 +365,11 @@ def test_an_undecided_final_race_lets_its_leader_race_the_plane_alone(duel_gain,
     # after its four rounds a dozen candidates can leave the leader short of the corrected
     # level against the plane although it is ahead: the two race on alone (more photons
     # each round) and the leader wins once it is clear, else the plane stays the result
-    from pipeline.ga.portfolio import FINAL_DUEL_ROUNDS, RACE_ROUNDS, Portfolio
-    from pipeline.ga.race import Race, paired_difference
+    from pipeline.ga.portfolio import FINAL_DUEL_ROUNDS, RACE_ROUNDS
+    from pipeline.ga.race import paired_difference
 
-    design = design_from_dict(CELL | {"source": {"kind": "isotropic"}}, "cell")
-    opt = Portfolio(design, *_grid(design), np.random.default_rng(1))
-    opt.plane_genes = opt.plane_genes.copy()
-    opt.plane_genes[0] = 10.7
-    planes, labels = opt._final_planes()
-    refined = planes[:1].copy()
-    refined[0, 0], refined[0, 1] = 9.0, 0.5
-    opt.phase = "final"
-    opt.cand_genes, opt.cand_labels = np.concatenate([refined, planes]), ["refine 1: mean"] + labels
-    opt.race, opt.race_photons = Race(3), 4000
+    opt = _final_race_of_a_tilt_and_two_planes()
+    opt.race_photons = 4000
     rng = np.random.default_rng(11)
 
     def round_of(gain, alive):

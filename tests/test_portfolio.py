@@ -294,7 +294,7 @@ def test_diffuse_light_refines_first_in_the_middle_chromosome(tmp_path, kind):
                                                      ("lambertian", 0.0, True), ("parallel", 0.02, False)])
 def test_a_faint_cells_plane_scan_traces_each_plane_on_enough_photons(kind, efficiency, grows):
     # on a faint cell 8 x photons leave a plane's efficiency 5-10 % noisy and the scan's
-    # argmax fell on planes 4-25 % below the best one: for diffuse light both passes trace
+    # argmax fell on planes up to 10 % below the best one: for diffuse light both passes trace
     # each plane on as many photons as bring the best screened plane to PLANE_REL_NOISE;
     # a parallel beam's planes are never its result and keep the scan's photons
     from pipeline.ga.portfolio import PLANE_MAX_PHOTONS, PLANE_PHOTONS, PLANE_REL_NOISE, Portfolio

@@ -110,7 +110,7 @@ PLANE_PHOTONS = 8
 #: above PLANE_REL_NOISE, the scan traces each plane on as many photons as bring it to
 #: that (binomial; at most PLANE_MAX_PHOTONS x `photons`).  Planes cost the kernel a fifth
 #: of what curved surfaces do, and on faint cells (efficiency 0.01-0.04) the scan at 8 x
-#: chose planes 4-25 % below the best one (docs/optimizer.md).  A parallel beam's planes
+#: chose planes up to 10 % below the best one (docs/optimizer.md).  A parallel beam's planes
 #: are never its result and keep the 8 x.
 PLANE_REL_NOISE = 0.02
 PLANE_MAX_PHOTONS = 64

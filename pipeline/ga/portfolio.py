@@ -400,7 +400,7 @@ class Portfolio:
         if self.guide is not None:
             # every surface over the design's guide; the planes also over guides across the range
             genes = np.column_stack([genes, np.full(len(genes), self.guide.start)])
-            flat = np.flatnonzero(np.all(np.abs(genes[:, 1:self.coarse.size]) < 1e-9, axis=1))
+            flat = np.flatnonzero(self._is_plane(genes))
             for b in np.linspace(self.guide.lo, self.guide.hi, GUIDE_LEVELS):
                 moved = genes[flat].copy()
                 moved[:, -1] = b
@@ -416,7 +416,7 @@ class Portfolio:
         self.initial_fitness = float(fitness[order[0]])
         self._set_best(self.initial_genes, self.initial_fitness)
         # the best screened plane (mean height only): where the plane scan starts
-        planes = np.flatnonzero(np.all(np.abs(genes[:, 1:self.coarse.size]) < 1e-9, axis=1))
+        planes = np.flatnonzero(self._is_plane(genes))
         if planes.size:
             self.plane_genes = self._to_fine(genes[planes[np.argmax(fitness[planes])]])
         self.starts = self._distinct(order)
@@ -451,11 +451,15 @@ class Portfolio:
                              "fitness": self.plane_fitness, "photons": self._plane_photons()})
             self.phase = "search"
 
+    def _is_plane(self, genes: np.ndarray) -> np.ndarray:
+        """Which rows of coarse genes ``(P, g)`` are planes: every term but the mean height zero."""
+        return np.all(np.abs(genes[:, 1:self.coarse.size]) < 1e-9, axis=1)
+
     def _plane_photons(self) -> int:
         """The plane scan's photons per plane: `PLANE_PHOTONS` x `photons`, or for diffuse light
         as many as bring the best screened plane to PLANE_REL_NOISE (binomial), within the cap."""
         base = _photons(PLANE_PHOTONS * self.max_photons, self.batches)
-        planes = np.all(np.abs(self.screen_genes[:, 1:self.coarse.size]) < 1e-9, axis=1)
+        planes = self._is_plane(self.screen_genes)
         if not self.diffuse or not planes.any():
             return base
         e = float(self.screen_fitness[planes].max())

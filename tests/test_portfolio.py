@@ -319,7 +319,9 @@ def test_a_faint_cells_plane_scan_traces_each_plane_on_enough_photons(kind, effi
         req = opt.ask()
         assert req.photons == pytest.approx(wanted, abs=opt.batches)
         opt.tell(np.full((len(req.heights), opt.batches), efficiency))
-    assert opt.phase == "search" and opt.log[-1]["photons"] == req.photons
+    # a parallel beam on CELL's wall sensor scans its radial profile next
+    assert opt.phase == ("radial_scan" if kind == "parallel" else "search")
+    assert opt.log[-1]["photons"] == req.photons
 
 
 def _final_race_of_a_tilt_and_two_planes():

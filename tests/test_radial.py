@@ -9,7 +9,7 @@ import pytest
 
 from pipeline.design import design_from_dict, load_design
 from pipeline.ga.portfolio import RADIAL_SHARE, Portfolio
-from pipeline.ga.radial import foot_point, radial_basis, radial_start
+from pipeline.ga.radial import SCAN_CUBIC, SCAN_QUADRATIC, foot_point, radial_basis, radial_scan
 from pipeline.ga.run import optimize
 from pipeline.surface_io import Heightfield
 from pipeline.trace.kernel import trace_paths
@@ -68,12 +68,12 @@ def test_a_radial_ceiling_keeps_every_photon_of_a_vertical_beam_in_its_plane_thr
     assert worst(lopsided) > 10.0        # 47 mm measured
 
 
-def test_the_radial_start_puts_the_vertex_at_the_sensors_top_edge_and_lifts_exactly():
+def test_a_scan_cell_puts_the_vertex_at_the_sensors_top_edge_and_lifts_exactly():
     design = design_from_dict(CELL, "cell")
     x, y = _grid(design, 65, 65)         # a node at y = 40, below the sensor
     sensor = design.sensors[0]
-    genes = radial_start(design, sensor, floor=0.3)
-    assert genes[0] == pytest.approx(10.5) and genes[2] == pytest.approx(0.7 * 10.2)
+    genes = radial_scan(design, sensor, floor=0.3, levels=11)[6 * 11 + 5]    # falling 70 % of the way
+    assert genes == pytest.approx([10.5, 0.0, 0.7 * 10.2, 0.0])
     basis = radial_basis(design, sensor, x, y)
     z = np.tensordot(genes, basis, axes=1)
     j = np.argmin(np.abs(y - 40.0))
@@ -133,17 +133,124 @@ def test_with_many_wall_sensors_the_radial_runs_take_those_whose_screened_profil
     assert opt._radial_sensors_first() == [2, 0]
 
 
-def test_the_radial_runs_come_first_and_keep_to_their_share(tmp_path):
+def test_the_radial_scan_holds_the_top_edge_vertex_over_a_grid_of_the_two_shape_terms():
+    design = design_from_dict(CELL, "cell")
+    genes = radial_scan(design, design.sensors[0], floor=0.3, levels=5)
+    drop = 10.5 - 0.3
+    assert genes.shape == (25, 4)
+    assert np.all(genes[:, 0] == 10.5) and np.all(genes[:, 1] == 0.0)     # no cone: a smooth crown
+    assert np.unique(genes[:, 2]) == pytest.approx(np.linspace(*SCAN_QUADRATIC, 5) * drop)
+    assert np.unique(genes[:, 3]) == pytest.approx(np.linspace(*SCAN_CUBIC, 5) * drop)
+    assert genes[6, 2:] == pytest.approx([0.0, -0.5 * drop])              # quadratic major
+    # the straight fall to the floor at the farthest corner is a cell
+    assert any(r[2] == pytest.approx(drop) and r[3] == pytest.approx(0.0) for r in genes)
+
+
+def test_the_radial_runs_start_from_the_best_scan_cells_on_distinct_ridges():
+    design = design_from_dict(CELL, "cell")
+    design = design.replace(ga=dataclasses.replace(design.ga, evaluations=4000))
+    x, y = _grid(design, 16, 16)
+    opt = Portfolio(design, x, y, np.random.default_rng(1))
+    opt.screen_genes, opt.screen_fitness = np.zeros((200, opt.coarse.size)), np.zeros(200)
+    opt.radial_order = [0]
+    n = opt._radial_scan_levels()
+    assert n == 23                     # 25 x 25 would take more than half of the radial share
+    fitness = np.zeros(n * n)
+    for rank, (a, b) in enumerate([(10, 10), (10, 11), (20, 5), (12, 12), (3, 3), (0, 20)]):
+        fitness[a * n + b] = 0.9 - 0.1 * rank          # (10, 11) and (12, 12): the first ridge again
+    opt._tell_radial_scan(np.zeros((n * n, opt.fine.size)), fitness, None)
+    cells = radial_scan(design, design.sensors[0], float(opt.limits.floor), n)
+    assert [k for k, *_ in opt.radial_starts] == [0, 0, 0]         # no screened profile: no fit run
+    assert [g for _, g, *_ in opt.radial_starts] == [cells[10 * n + 10].tolist(), cells[20 * n + 5].tolist(),
+                                                     cells[3 * n + 3].tolist()]
+    assert [o for _, _, o, _ in opt.radial_starts] == ["scan cell 1", "scan cell 2", "scan cell 3"]
+    # a screened symmetric paraboloid over the foot (its vertex free) goes first, its own step
+    from pipeline.ga.portfolio import RADIAL_FIT_STEP, RADIAL_LOCAL_STEP
+
+    X, Y = np.meshgrid(x, y)
+    opt.screen_genes = opt.coarse.encode((13.0 - (X ** 2 + (Y - 40.0) ** 2) / 1200.0)[None])
+    opt.screen_fitness = np.array([0.4])
+    opt.radial_starts, opt.radial_scanned = [], 0
+    opt._tell_radial_scan(np.zeros((n * n, opt.fine.size)), fitness, None)
+    assert [(o, step) for _, _, o, step in opt.radial_starts] == [
+        ("the best screened", RADIAL_FIT_STEP), ("scan cell 1", RADIAL_LOCAL_STEP),
+        ("scan cell 2", RADIAL_LOCAL_STEP), ("scan cell 3", RADIAL_LOCAL_STEP)]
+    assert opt.radial_starts[0][1] == pytest.approx(opt._radial_fit(0)[0].tolist())
+    assert opt.phase == "search" and opt.log[-1]["starts"] == pytest.approx([0.9, 0.7, 0.5])
+
+
+def test_the_radial_scan_lands_on_a_narrow_resonance_and_the_result_keeps_it(tmp_path):
+    # a stand-in resonance: light only within 0.1 mm RMS of one profile (one of the scan's
+    # cells, rising from the top edge before it falls: far from a straight fall), nothing anywhere
+    # else, so no run from one start sees a slope; the scan lands on it, and the result is
+    # that profile
+    design = design_from_dict(CELL, "cell")
+    design = design.replace(ga=dataclasses.replace(design.ga, evaluations=4000))
+    x, y = _grid(design, 16, 16)
+    opt = Portfolio(design, x, y, np.random.default_rng(2))
+    cells = radial_scan(design, design.sensors[0], float(opt.limits.floor), 23)
+    target = np.tensordot(cells[4 * 23 + 19], radial_basis(design, design.sensors[0], x, y), axes=1)
+
+    def tell(o, req):
+        msd = np.mean((req.heights - target) ** 2, axis=(1, 2))
+        o.tell(np.repeat((0.9 * np.maximum(1.0 - msd / 0.01, 0.0))[:, None], design.ga.batches, axis=1))
+
+    while not opt.stop():
+        tell(opt, opt.ask())
+    scan = next(e for e in opt.log if e["phase"] == "radial scan")
+    assert scan["levels"] == 23 and scan["best_noisy"] > 0.85
+    genes, fitness = opt.result()
+    assert fitness > 0.85
+    assert np.sqrt(np.mean((opt.heights(genes)[0] - target) ** 2)) < 0.05
+
+
+def test_the_radial_scan_and_runs_come_first_and_keep_to_their_share(tmp_path):
+    from pipeline.ga.portfolio import RADIAL_SCAN_STARTS
+
     design = load_design(tiny_design(tmp_path, face="x0", evaluations=1200, photons=400))
     log = optimize(design, tmp_path / "out").summary["made_by"]["log"]
+    assert [e["phase"] for e in log[:2]] == ["planes", "radial scan"]
+    scan = log[1]
+    share = RADIAL_SHARE * (1200 - 200)
+    assert scan["levels"] == 12 and len(scan["starts"]) == RADIAL_SCAN_STARTS    # 144 <= half the share
     search = [e for e in log if e.get("phase") == "search"]
     radial = [e for e in search if e["run"].startswith("radial")]
-    assert [e["run"] for e in radial] == ["radial profile about wall sensor 0, from the best screened",
-                                          "radial profile about wall sensor 0, from its top edge"]
-    assert search[:2] == radial
+    assert [e["run"] for e in radial] == ["radial profile about wall sensor 0, from the best screened"] + [
+        f"radial profile about wall sensor 0, from scan cell {k}" for k in (1, 2, 3)]
+    assert search[:4] == radial
     assert any(e["run"].startswith("from ") for e in search)      # the coarse runs still run
-    share = RADIAL_SHARE * (1200 - 200)
-    assert sum(e["evaluations"] for e in radial) <= share + 16
+    assert 12 * 12 + sum(e["evaluations"] for e in radial) <= share + 16
+    # the refine runs give up only RADIAL_FROM_REFINE of it: about a quarter of the budget is
+    # theirs, less the first race's evaluations (with all of it from them: about 50)
+    refine = [e for e in log if e.get("phase") == "refine"]
+    assert sum(e["evaluations"] for e in refine) > 0.15 * (1200 - 200)
+
+
+def test_no_radial_scan_when_the_screen_and_plane_scan_spent_its_share(tmp_path):
+    # 250 evaluations: the radial share is 15, the plane scan alone takes 34
+    design = load_design(tiny_design(tmp_path, face="x0", evaluations=250, photons=400))
+    log = optimize(design, tmp_path / "out").summary["made_by"]["log"]
+    assert not any(e["phase"] == "radial scan" or e["run"].startswith("radial") for e in log)
+
+
+def test_with_two_radial_sensors_each_scan_takes_half_the_cells(tmp_path):
+    sensors = [{"face": "x0", "center": [20.0, 7.5], "size": [6.0, 6.0]},
+               {"face": "x1", "center": [40.0, 7.5], "size": [6.0, 6.0]}]
+    design = design_from_dict(CELL | {"sensor": sensors}, "cell")
+    design = design.replace(ga=dataclasses.replace(design.ga, evaluations=5000))
+    opt = Portfolio(design, *_grid(design, 16, 16), np.random.default_rng(1))
+    opt.screen_fitness = np.zeros(200)
+    opt.radial_order = [1, 0]
+    assert opt._radial_scan_levels() == 17         # 2 x 17^2 = 578: about one sensor's 25^2
+
+
+def test_a_portfolio_restored_between_two_radial_scans_asks_exactly_what_the_original_asks():
+    sensors = [{"face": "x0", "center": [20.0, 7.5], "size": [6.0, 6.0]},
+               {"face": "x1", "center": [40.0, 7.5], "size": [6.0, 6.0]}]
+    design = design_from_dict(CELL | {"sensor": sensors}, "cell")
+    design = design.replace(ga=dataclasses.replace(design.ga, evaluations=1200))
+    assert_restored_portfolio_asks_the_same(
+        design, *_grid(design, 16, 16), lambda o: o.phase == "radial_scan" and o.radial_scanned == 1)
 
 
 @pytest.mark.slow
@@ -215,8 +322,9 @@ def test_a_radial_winner_is_refined_first_in_its_profile_genes_within_its_share(
     assert refine[0]["run"] == "refine 1: radial profile about wall sensor 0"
     assert refine[0]["evaluations"] <= RADIAL_REFINE_SHARE * refine_end + 16
     assert refine[1]["run"] == "refine 2"
-    # its profile gets closer to the target than the radial runs' result did
-    assert refine[0]["best_noisy"] > race["estimates"][race["winner"]]
+    # it keeps the radial runs' result (on this smooth stand-in the runs from the scan's cells
+    # already reach its peak; a fine run's first step would lose a real resonance)
+    assert refine[0]["best_noisy"] >= race["estimates"][race["winner"]] - 1e-3
 
 
 def test_without_a_radial_winner_the_refine_runs_are_fine_from_the_start():

@@ -10,13 +10,15 @@ measured on the generated zoo (benchmarks/design_zoo.py, docs/results.md).
 2. **Plane scan.**  The best plane's height, scanned on common photons (two
    passes of `PLANE_LEVELS` heights; for a faint diffuse cell on more photons,
    enough to resolve its planes).
-3. **Radial runs** (a directed beam and a wall sensor).  CMA-ES over each
-   wall sensor's radial profile (`radial.py`: a ceiling symmetric about the
-   sensor's foot sends every photon of the beam towards it), twice per
-   sensor (at most `RADIAL_SENSORS`, those whose screened profiles did
-   best): from the best screened profile and from the sensor's top edge,
-   within `RADIAL_SHARE` of the search budget; each candidate traced as its
-   image in the fine chromosome.
+3. **Radial scan and runs** (a directed beam and a wall sensor).  Each wall
+   sensor's radial profile (`radial.py`: a ceiling symmetric about the
+   sensor's foot sends every photon of the beam towards it; at most
+   `RADIAL_SENSORS`, those whose screened profiles did best) is scanned on a
+   grid of its quadratic and cubic terms, the vertex at the sensor's top
+   edge, on common photons; then CMA-ES in the profile's four genes runs from
+   the best screened profile and from each of the best distinct scan cells,
+   within `RADIAL_SHARE` of the budget; each candidate traced as its image in
+   the fine chromosome.
 4. **Search.**  CMA-ES (`cma_search.py`) in the coarse chromosome, Legendre
    total degree <= 2 (6 genes: every plane, wedge, paraboloid and saddle),
    restarted from the best distinct screened surfaces in turn (every fourth
@@ -65,7 +67,7 @@ from pipeline.ga.families import random_quadratics, starting_surfaces
 from pipeline.ga.guide import GuideGene
 from pipeline.ga.sensors import design_sensors
 from pipeline.ga.race import Race
-from pipeline.ga.radial import radial_basis, radial_start, wall_sensors
+from pipeline.ga.radial import radial_basis, radial_scan, wall_sensors
 
 #: Legendre terms per axis of the coarse chromosome: degree <= 2 (planes, wedges, quadrics),
 #: total degree (6 genes: every quadric) rather than per axis (the tensor's 9).
@@ -125,23 +127,35 @@ STALL_GENERATIONS = 10
 #: The most of the search budget one coarse run may spend.
 RUN_SHARE = 0.2
 #: A directed beam and a wall sensor: the share of the budget (after the screen) the
-#: radial runs take, before the coarse runs, which keep their SEARCH_SHARE after them: the
-#: refine runs give it up (0: no radial runs).  Split evenly over two runs per radial
-#: sensor (below).
-#: The first starts from the best screened surface that is a radial profile about the
-#: sensor (a symmetric paraboloid over its foot, `_radial_fit`) with the step
-#: RADIAL_FIT_STEP (fraction of the box height) on every gene; the second from
-#: `radial.radial_start` (vertex at the sensor's top edge) with the wider RADIAL_STEP on
-#: the profile's terms and RADIAL_VERTEX_SCALE times it on the vertex height.  Diffuse
-#: light has no resonance for a profile to tune, so it has no radial runs.
-RADIAL_SHARE = 0.15
-#: With more wall sensors than this, the radial runs go to this many: those whose best
-#: screened radial profile traced the most (the share split over more runs leaves each
+#: radial scan and runs take, before the coarse runs (0: no radial scan or runs).  The
+#: refine runs give up RADIAL_FROM_REFINE of it, the coarse runs the rest: the refine
+#: keeps enough for the radial refine to finish the winning profile (with real mirrors
+#: the light still climbs after several hundred evaluations in one profile's basin).
+#: Diffuse light has no resonance for a profile to tune, so it has neither.
+RADIAL_SHARE = 0.3
+RADIAL_FROM_REFINE = 0.15
+#: With more wall sensors than this, the radial scan and runs go to this many: those whose
+#: best screened radial profile traced the most (the share split over more leaves each
 #: too few evaluations: with four sensors, 8 runs of 72-80 evaluations).
 RADIAL_SENSORS = 2
+#: The radial scan (`radial.radial_scan`): per radial sensor, RADIAL_SCAN_LEVELS x
+#: RADIAL_SCAN_LEVELS profiles (vertex at the sensor's top edge, the quadratic and cubic
+#: terms on a grid), on `photons` common photons; fewer levels per sensor with two sensors
+#: (the same total) and where the scans would take more than RADIAL_SCAN_SHARE of the
+#: radial share (small budgets).
+RADIAL_SCAN_LEVELS = 25
+RADIAL_SCAN_SHARE = 0.5
+#: Then the radial runs, CMA-ES in the profile's four genes, the radial share left split
+#: evenly over them: first from the best screened surface that is a radial profile about
+#: the sensor (a symmetric paraboloid over its foot, `_radial_fit`; its vertex free, where
+#: the scan's sits at the top edge: with real mirrors the best can lie above it), step
+#: RADIAL_FIT_STEP of the height on each gene; then from each of the RADIAL_SCAN_STARTS
+#: best scan cells of the sensor, each more than RADIAL_SCAN_GAP grid steps from a better
+#: one (another ridge), step RADIAL_LOCAL_STEP.
+RADIAL_SCAN_STARTS = 3
+RADIAL_SCAN_GAP = 2
+RADIAL_LOCAL_STEP = 0.02
 RADIAL_FIT_STEP = 0.03
-RADIAL_STEP = 0.13
-RADIAL_VERTEX_SCALE = 0.15
 #: When the first race's winner is a radial profile (a radial run's result, or a screened
 #: paraboloid over a wall sensor's foot), the first refine run goes on in that profile's
 #: genes, step RADIAL_FIT_STEP, for at most this share of the refine budget (0: never);
@@ -279,8 +293,10 @@ class Portfolio:
         self.radial_sensors = sensors
         self.radial_bases = [radial_basis(design, s, x, y) for s in sensors]
         self.radial_lifts = [self.fine.encode(b) for b in self.radial_bases]
+        self.radial_order: list[int] = []    # the wall sensors the radial scans take, in turn
+        self.radial_scanned = 0
+        self.radial_starts: list = []        # [wall sensor, profile genes, origin, step] per radial run
         self.radial_runs = 0
-        self.radial_order: list[int] = []    # the wall sensors the radial runs take, in turn
         self.refine_step = self._refine_step()
         self.refine_first = 0                # first refine candidate in cand_genes
         self.log: list[dict] = []            # one entry per finished run or race
@@ -292,7 +308,7 @@ class Portfolio:
               "cand_genes", "race_genes", "refine_start")
     META = ("generation", "evaluations", "phase", "best_fitness", "initial_fitness", "screen_names",
             "starts", "screened_best", "plane_fitness", "plane_pass", "runs", "refine_runs", "radial_runs",
-            "radial_order", "run_meta", "cand_labels", "race_photons",
+            "radial_order", "radial_scanned", "radial_starts", "run_meta", "cand_labels", "race_photons",
             "race_labels", "race_leader", "refine_step", "refine_first", "log")
 
     # ---- genes and heights ------------------------------------------------------
@@ -356,6 +372,8 @@ class Portfolio:
             return self._request(genes, False, self.min_photons, common)
         if self.phase == "planes":
             return self._request(self._plane_genes(), False, self._plane_photons(), common)
+        if self.phase == "radial_scan":
+            return self._request(self._radial_scan_genes(), True, self.max_photons, common)
         if self.phase in ("search", "refine"):
             if self.es is None:
                 self._start_run()
@@ -450,6 +468,9 @@ class Portfolio:
             self.log.append({"phase": "planes", "run": "plane scan", "height": float(self.plane_genes[0]),
                              "fitness": self.plane_fitness, "photons": self._plane_photons()})
             self.phase = "search"
+            if self.radial_sensors and self.evaluations < self._radial_end():
+                self.radial_order = self._radial_sensors_first()
+                self.phase = "radial_scan"
 
     def _is_plane(self, genes: np.ndarray) -> np.ndarray:
         """Which rows of coarse genes ``(P, g)`` are planes: every term but the mean height zero."""
@@ -517,24 +538,12 @@ class Portfolio:
             self.refine_runs += 1
             label = f"refine {self.refine_runs}"
         elif self._radial_due():
-            if not self.radial_order:
-                self.radial_order = self._radial_sensors_first()
-            n = len(self.radial_order)
-            sensor = self.radial_order[self.radial_runs % n]
-            fit = None if self.radial_runs >= n else self._radial_fit(sensor)
-            fitted = None if fit is None else fit[0]
-            if fitted is None:
-                start = radial_start(self.design, self.radial_sensors[sensor], float(self.limits.floor))
-                scales = np.ones(start.size)
-                scales[0] = RADIAL_VERTEX_SCALE
-                self.es = CMASearch(start, RADIAL_STEP * H, scales=scales)
-                label = f"radial profile about wall sensor {sensor}, from its top edge"
-            else:
-                self.es = CMASearch(fitted, RADIAL_FIT_STEP * H)
-                label = f"radial profile about wall sensor {sensor}, from the best screened"
+            sensor, start, origin, step = self.radial_starts[self.radial_runs]
+            self.es = CMASearch(np.asarray(start, dtype=np.float64), step * H)
+            label = f"radial profile about wall sensor {sensor}, from {origin}"
             self.radial_runs += 1
             # the radial share left, split evenly over the radial runs left (this one included)
-            left = 2 * n - self.radial_runs + 1
+            left = len(self.radial_starts) - self.radial_runs + 1
             radial_end = self.evaluations + (self._radial_end() - self.evaluations) // left
             kind = "radial"
         else:
@@ -584,16 +593,60 @@ class Portfolio:
         return int(screened + share * max(self.budget - screened, 0))
 
     def _search_share(self) -> float:
-        """Where the search phase ends: its coarse runs' share after the radial runs' share."""
-        return SEARCH_SHARE + (RADIAL_SHARE if self.radial_sensors else 0.0)
+        """Where the search phase ends: the radial share, then the coarse runs (RADIAL_FROM_REFINE more)."""
+        return SEARCH_SHARE + (RADIAL_FROM_REFINE if self.radial_sensors else 0.0)
 
     def _radial_end(self) -> int:
         return self._phase_end(RADIAL_SHARE)
 
     def _radial_due(self) -> bool:
-        """Whether the next search run is a radial one: two per radial sensor, within their share."""
-        return (self.radial_runs < 2 * min(len(self.radial_sensors), RADIAL_SENSORS)
-                and self.evaluations < self._radial_end())
+        """Whether the next search run is a radial one: one per scan start, within their share."""
+        return self.radial_runs < len(self.radial_starts) and self.evaluations < self._radial_end()
+
+    def _radial_scan_levels(self) -> int:
+        """Levels per term of each radial sensor's scan: RADIAL_SCAN_LEVELS for one sensor, the
+        same total for more, within RADIAL_SCAN_SHARE of the radial share (at least 3)."""
+        k = max(len(self.radial_order), 1)
+        share = RADIAL_SCAN_SHARE * (self._radial_end() - len(self.screen_fitness))
+        levels = min(RADIAL_SCAN_LEVELS / np.sqrt(k), np.sqrt(max(share, 0) / k))
+        return max(3, int(levels))
+
+    def _radial_scan_genes(self) -> np.ndarray:
+        """The next radial sensor's scan, as fine genes."""
+        k = self.radial_order[self.radial_scanned]
+        profiles = radial_scan(self.design, self.radial_sensors[k], float(self.limits.floor),
+                               self._radial_scan_levels())
+        return profiles @ self.radial_lifts[k]
+
+    def _tell_radial_scan(self, genes, fitness, samples) -> None:
+        k = self.radial_order[self.radial_scanned]
+        levels = self._radial_scan_levels()
+        profiles = radial_scan(self.design, self.radial_sensors[k], float(self.limits.floor), levels)
+        # the best cells, each more than RADIAL_SCAN_GAP grid steps from every better one
+        chosen: list[int] = []
+        for i in np.argsort(-fitness, kind="stable"):
+            if fitness[i] <= 0 or len(chosen) == RADIAL_SCAN_STARTS:
+                break
+            a, b = divmod(int(i), levels)
+            if all(max(abs(a - p), abs(b - q)) > RADIAL_SCAN_GAP
+                   for p, q in (divmod(j, levels) for j in chosen)):
+                chosen.append(int(i))
+        # and first, as before the scan, from the best screened profile about the sensor (its
+        # vertex free: a real mirror's best can sit above the sensor's top edge)
+        fit = self._radial_fit(k)
+        if fit is not None:
+            self.radial_starts.append([k, fit[0].tolist(), "the best screened", RADIAL_FIT_STEP])
+        self.radial_starts += [[k, profiles[i].tolist(), f"scan cell {rank + 1}", RADIAL_LOCAL_STEP]
+                               for rank, i in enumerate(chosen)]
+        best = int(np.argmax(fitness))
+        if fitness[best] > self.best_fitness:
+            self._set_best(genes[best], float(fitness[best]))
+        self.log.append({"phase": "radial scan", "run": f"radial scan about wall sensor {k}",
+                         "levels": levels, "best_noisy": float(fitness[best]),
+                         "starts": [float(fitness[i]) for i in chosen]})
+        self.radial_scanned += 1
+        if self.radial_scanned == len(self.radial_order):
+            self.phase = "search"
 
     def _radial_sensors_first(self) -> list[int]:
         """The wall sensors the radial runs take: the RADIAL_SENSORS whose best screened profile traced most."""

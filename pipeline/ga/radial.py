@@ -52,15 +52,33 @@ def radial_basis(design, sensor, x: np.ndarray, y: np.ndarray, degree: int = RAD
     return np.stack([np.ones_like(rho)] + [-(rho ** k) for k in range(1, degree + 1)])
 
 
-def radial_start(design, sensor, floor: float, degree: int = RADIAL_DEGREE) -> np.ndarray:
-    """The first profile: vertex at the sensor's top edge, falling 70 % of the way to the floor.
+#: The scan's ranges of the quadratic and cubic terms, as fractions of the drop from the
+#: sensor's top edge (where the ceiling meets the wall as the sensor ends, so no wall above
+#: the sensor takes light from it) to the floor: profiles that fall to the floor at the rim
+#: (c2 + c3 = 1), that bow above the straight fall or below it, and that rise again
+#: (c2 < 0) -- every shape a vertex at the top edge and a smooth crown (no cone term) allow.
+SCAN_QUADRATIC = (-0.5, 1.5)
+SCAN_CUBIC = (-1.0, 1.0)
 
-    With the vertex at the top edge the ceiling meets the wall where the
-    sensor ends, so no wall above the sensor takes light from it.
+
+def radial_scan(design, sensor, floor: float, levels: int) -> np.ndarray:
+    """The profiles a radial scan traces, ``(levels**2, 4)``: vertex at the sensor's top edge,
+    no cone term, the quadratic and cubic terms on a ``levels x levels`` grid (quadratic major).
+
+    A directed beam's resonances are narrow ridges in these two terms (the
+    light arrives at the sensor's height after a fixed number of bounces
+    only along them: on two zoo designs the best cells of a 41 x 41 scan
+    lay on two lines of ``c3`` falling with ``c2``), so a grid finds them
+    where one CMA-ES run from one start follows the first slope it meets
+    (docs/optimizer.md, "Radial scan").
     """
     top = min(sensor.center[1] + sensor.size[1] / 2.0, design.box.height)
-    genes = np.zeros(degree + 1)
-    genes[0] = top
-    if degree >= 2:
-        genes[2] = 0.7 * max(top - floor, 0.0)
+    drop = max(top - floor, 0.0)
+    c2 = np.linspace(*SCAN_QUADRATIC, levels) * drop
+    c3 = np.linspace(*SCAN_CUBIC, levels) * drop
+    Q, C = np.meshgrid(c2, c3, indexing="ij")
+    genes = np.zeros((levels * levels, RADIAL_DEGREE + 1))
+    genes[:, 0] = top
+    genes[:, 2] = Q.ravel()
+    genes[:, 3] = C.ravel()
     return genes

@@ -65,11 +65,10 @@ def radial_scan(design, sensor, floor: float, levels: int) -> np.ndarray:
     """The profiles a radial scan traces, ``(levels**2, 4)``: vertex at the sensor's top edge,
     no cone term, the quadratic and cubic terms on a ``levels x levels`` grid (quadratic major).
 
-    A directed beam's resonances are narrow ridges in these two terms (the
-    light arrives at the sensor's height after a fixed number of bounces
-    only along them: on two zoo designs the best cells of a 41 x 41 scan
-    lay on two lines of ``c3`` falling with ``c2``), so a grid finds them
-    where one CMA-ES run from one start follows the first slope it meets
+    A directed beam's resonances are narrow ridges in these two terms (on
+    two zoo designs the best cells of a 41 x 41 scan lay in two groups along
+    which ``c3`` falls as ``c2`` grows), so a grid finds them where one
+    CMA-ES run from one start follows the first slope it meets
     (docs/optimizer.md, "Radial scan").
     """
     top = min(sensor.center[1] + sensor.size[1] / 2.0, design.box.height)

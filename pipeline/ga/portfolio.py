@@ -611,17 +611,19 @@ class Portfolio:
         levels = min(RADIAL_SCAN_LEVELS / np.sqrt(k), np.sqrt(max(share, 0) / k))
         return max(3, int(levels))
 
+    def _radial_scan_cells(self) -> tuple[int, int, np.ndarray]:
+        """(wall sensor, levels, profile genes ``(levels**2, 4)``) of the next radial scan."""
+        k = self.radial_order[self.radial_scanned]
+        levels = self._radial_scan_levels()
+        return k, levels, radial_scan(self.design, self.radial_sensors[k], float(self.limits.floor), levels)
+
     def _radial_scan_genes(self) -> np.ndarray:
         """The next radial sensor's scan, as fine genes."""
-        k = self.radial_order[self.radial_scanned]
-        profiles = radial_scan(self.design, self.radial_sensors[k], float(self.limits.floor),
-                               self._radial_scan_levels())
+        k, _, profiles = self._radial_scan_cells()
         return profiles @ self.radial_lifts[k]
 
     def _tell_radial_scan(self, genes, fitness, samples) -> None:
-        k = self.radial_order[self.radial_scanned]
-        levels = self._radial_scan_levels()
-        profiles = radial_scan(self.design, self.radial_sensors[k], float(self.limits.floor), levels)
+        k, levels, profiles = self._radial_scan_cells()
         # the best cells, each more than RADIAL_SCAN_GAP grid steps from every better one
         chosen: list[int] = []
         for i in np.argsort(-fitness, kind="stable"):
@@ -631,8 +633,8 @@ class Portfolio:
             if all(max(abs(a - p), abs(b - q)) > RADIAL_SCAN_GAP
                    for p, q in (divmod(j, levels) for j in chosen)):
                 chosen.append(int(i))
-        # and first, as before the scan, from the best screened profile about the sensor (its
-        # vertex free: a real mirror's best can sit above the sensor's top edge)
+        # and before them, from the best screened profile about the sensor (its vertex free: a
+        # real mirror's best can sit above the sensor's top edge)
         fit = self._radial_fit(k)
         if fit is not None:
             self.radial_starts.append([k, fit[0].tolist(), "the best screened", RADIAL_FIT_STEP])

@@ -123,6 +123,23 @@ def generate_zoo(seed: int, per_family: int = 4, perfect: bool = False) -> list[
 
 # ---- the problem every baseline sees -------------------------------------------------
 
+def on_ours_grid(design):
+    """`design` with ours' grid written out (`grid_nodes`: 128 nodes along a parallel beam's
+    window), so that every method, the paper's GA too, searches and is traced on one grid."""
+    from pipeline.ga.settings import grid_nodes
+
+    nx, ny = grid_nodes(design)
+    return design.replace(surface=dataclasses.replace(design.surface, nx=nx, ny=ny))
+
+
+def zoo_grid(design) -> tuple[np.ndarray, np.ndarray]:
+    """The grid nodes (x, y) every method of `design` is traced on, mm."""
+    from pipeline.ga.settings import grid_nodes
+
+    nx, ny = grid_nodes(design)
+    return np.linspace(0, design.box.width, nx), np.linspace(0, design.box.depth, ny)
+
+
 class Generic:
     """A user's generic set-up: Legendre genes -> buildable heights -> efficiency."""
 
@@ -131,11 +148,9 @@ class Generic:
         from pipeline.ga.fabrication import FabricationLimits
         from pipeline.trace.scene import Scene
 
-        s = design.surface
         self.design = design
-        self.x = np.linspace(0, design.box.width, s.nx)
-        self.y = np.linspace(0, design.box.depth, s.ny)
-        self.chrom = LegendreChromosome(s.nx, s.ny, GENERIC_MODES)
+        self.x, self.y = zoo_grid(design)
+        self.chrom = LegendreChromosome(self.x.size, self.y.size, GENERIC_MODES)
         self.limits = FabricationLimits.from_design(design, self.x, self.y)
         self.scene = Scene.from_design(design)
         self.H = design.box.height
@@ -265,9 +280,7 @@ def final_efficiencies(design, zs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     from pipeline.trace.kernel import trace_population
     from pipeline.trace.scene import Scene
 
-    s = design.surface
-    x = np.linspace(0, design.box.width, s.nx)
-    y = np.linspace(0, design.box.depth, s.ny)
+    x, y = zoo_grid(design)
     res = trace_population(Scene.from_design(design), x, y, zs, FINAL_PHOTONS, FINAL_SEED)
     return res.efficiency, res.stderr
 
@@ -279,9 +292,7 @@ def paraboloid_bound(design) -> float | None:
     from pipeline.ga.families import paraboloid_family
     from pipeline.ga.fabrication import FabricationLimits
 
-    s = design.surface
-    x = np.linspace(0, design.box.width, s.nx)
-    y = np.linspace(0, design.box.depth, s.ny)
+    x, y = zoo_grid(design)
     fam = paraboloid_family(design, x, y, n_vertex=1, n_focal=40)
     focused = [k for k, n in enumerate(fam.names) if n.startswith("focused")]
     if not focused:
@@ -366,7 +377,7 @@ def part_face(design, stl: Path) -> dict:
     from pipeline.verify.face import face_limits, optical_face
 
     face = optical_face(load_reflector_mesh(stl), design.box.width, design.box.depth,
-                        design.surface.nx, design.surface.ny)
+                        *(v.size for v in zoo_grid(design)))
     return face_limits(design, face)
 
 
@@ -400,7 +411,7 @@ def run_design(family: str, table: dict, methods, root: Path, force: bool, shape
     done = json.loads(path.read_text()) if path.is_file() else {}
     if done.get("table") != table:
         done = {}
-    design = design_from_dict(table, table["name"])
+    design = on_ours_grid(design_from_dict(table, table["name"]))
     out.mkdir(parents=True, exist_ok=True)
     # --force re-runs the methods asked for; the others' results stay
     rerun = set(methods) if force else set()

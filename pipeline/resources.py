@@ -128,11 +128,14 @@ def check_trace(engine: str, photons: int, nodes: int = 0, source: str = "comman
 
 def check_optimizer(design, source: str | None = None) -> None:
     """The optimiser's grid, population and photons fit (`[surface] nx, ny`, `[ga] population, photons`)."""
-    s, ga = design.surface, design.ga
+    from pipeline.ga.settings import grid_nodes
+
+    ga = design.ga
+    nx, ny = grid_nodes(design)
     source = source or design.path
-    nodes = float(s.nx) * float(s.ny)
+    nodes = float(nx) * float(ny)
     need = nodes * (HEIGHT_BYTES * ga.population + KERNEL_BYTES_PER_NODE)
-    require(need, f"a {s.nx} x {s.ny} grid for {ga.population} individuals", f"{source}: surface.nx, surface.ny",
+    require(need, f"a {nx} x {ny} grid for {ga.population} individuals", f"{source}: surface.nx, surface.ny",
             "use a coarser [surface] grid (64 x 64 is 1.6 mm on a 100 mm window)")
     check_trace("kernel", ga.retrace_photons, nodes, source, "ga.retrace_photons")
     need = POPULATION_BYTES_PER_PHOTON * float(ga.photons) * ga.population

@@ -3,11 +3,14 @@ one line naming file and key, exit code 2, through the CLI's main()."""
 
 from __future__ import annotations
 
+import dataclasses
+
 import pytest
 
 from pipeline.cli.main import main
 from pipeline.design import load_design
 from pipeline.errors import DesignError
+from pipeline.ga.settings import grid_nodes, override_sections
 
 from helpers import MINIMAL_DESIGN, write_design
 
@@ -22,7 +25,23 @@ def test_minimal_design_loads_with_defaults(tmp_path):
     assert d.sensor.efficiency == 1.0
     # stage sections are optional, with defaults
     assert d.ga.population == 200
-    assert d.surface.nx >= 2
+    assert (d.surface.nx, d.surface.ny) == (0, 0)      # the default grid, resolved per design
+    assert grid_nodes(d) == (64, 64)
+
+
+def test_a_parallel_beam_on_a_wall_sensor_gets_the_portfolios_finer_grid_and_every_other_run_keeps_64(tmp_path):
+    # the facets of a 64 x 64 grid decide a directed beam's resonances on a wall sensor (docs/optimizer.md)
+    parallel = override_sections(load_design(write_design(tmp_path, MINIMAL_DESIGN.replace(
+        'kind = "isotropic"', 'kind = "parallel"'))), [])
+    assert grid_nodes(parallel) == (128, 103)           # 100 x 80 mm: square cells, 127 / 100 per mm
+    assert grid_nodes(override_sections(parallel, ["ga.optimizer='ga'"])) == (64, 64)   # the paper's
+    assert grid_nodes(override_sections(parallel, ["ga.optimizer='cmaes'"])) == (64, 64)
+    assert grid_nodes(override_sections(parallel, ["surface.nx=40"])) == (40, 103)      # a set side stays
+    flat = parallel.replace(box=dataclasses.replace(parallel.box, width=60.0, depth=360.0))
+    assert grid_nodes(flat) == (64, 128)                # 6:1: the short side keeps at least 64
+    assert grid_nodes(parallel.replace(source=dataclasses.replace(parallel.source, kind="lambertian"))) == (64, 64)
+    window = dataclasses.replace(parallel.sensor, face="window", center=(50.0, 40.0))
+    assert grid_nodes(parallel.replace(sensors=(window,))) == (64, 64)   # a paraboloid's focus: no facets
 
 
 def test_only_contract_keys_is_valid(tmp_path):

@@ -10,9 +10,11 @@ import pytest
 from pipeline.design import design_from_dict, load_design
 from pipeline.ga.portfolio import RADIAL_SHARE, Portfolio
 from pipeline.ga.radial import SCAN_CUBIC, SCAN_QUADRATIC, foot_point, radial_basis, radial_scan
+from pipeline.ga.fabrication import FabricationLimits
 from pipeline.ga.run import optimize
+from pipeline.ga.settings import grid_nodes
 from pipeline.surface_io import Heightfield
-from pipeline.trace.kernel import trace_paths
+from pipeline.trace.kernel import trace_heightfield, trace_paths
 from pipeline.trace.scene import Scene
 
 from ga_helpers import assert_restored_portfolio_asks_the_same, standin_tell, tiny_design
@@ -34,6 +36,27 @@ def _off_plane(path: np.ndarray, foot) -> float:
     u = start - np.asarray(foot)
     n = np.array([-u[1], u[0]]) / np.linalg.norm(u)
     return float(np.max(np.abs((path[:, :2] - start) @ n)))
+
+
+def test_the_default_grid_keeps_light_a_radial_profile_loses_to_the_facets_of_64_x_64_nodes():
+    # The kernel traces two flat triangles per cell, and a resonance is about +-1 mm wide: on a
+    # 97 x 59 mm window 64 x 64 nodes make facets 1.5 mm long whose turned normals send grazing
+    # paths past a 3.9 mm SiPM.  The same profile (a zoo design's, seed 2 parallel-wall-1) on
+    # the default grid of a parallel beam on a wall sensor (128 along the longer side) keeps it.
+    design = design_from_dict({
+        "name": "tall", "box": {"width": 97.5, "depth": 59.3, "height": 81.7},
+        "sensor": {"face": "y1", "center": [67.66, 37.48], "size": [3.9, 3.9]},
+        "source": {"kind": "parallel"}})
+    profile = np.array([39.2, -0.48, 27.44, -1.29])         # z0, c1, c2, c3 (mm)
+    scene = Scene.from_design(design)
+    eff = {}
+    for nx, ny in ((64, 64), grid_nodes(design)):
+        x, y = _grid(design, nx, ny)
+        z = np.einsum("k,kij->ij", profile, radial_basis(design, design.sensor, x, y))
+        z = FabricationLimits.from_design(design, x, y).project(z[None])[0]
+        eff[nx, ny] = trace_heightfield(scene, Heightfield(x, y, z), 50_000, 3).efficiency
+    assert grid_nodes(design) == (128, 78)
+    assert eff[128, 78] > eff[64, 64] + 0.01, eff             # measured: 0.934 against 0.918
 
 
 def test_a_radial_ceiling_keeps_every_photon_of_a_vertical_beam_in_its_plane_through_the_foot():

@@ -36,6 +36,7 @@ from pipeline.ga.fabrication import FabricationLimits
 from pipeline.ga.portfolio import Portfolio, Request
 from pipeline.ga.population import (focused_radii, focused_sections, plane_heights,
                                    sphere_radii, sphere_sections)
+from pipeline.ga.settings import grid_nodes
 from pipeline.surface_io import Heightfield, save_surface
 
 log = logging.getLogger(__name__)
@@ -77,11 +78,9 @@ class Problem:
 
     @classmethod
     def from_design(cls, design) -> "Problem":
-        s = design.surface
-        x = np.linspace(0.0, design.box.width, s.nx)
-        y = np.linspace(0.0, design.box.depth, s.ny)
-        basis, modes = s.resolved(design.ga.optimizer)
-        return cls(design, x, y, make_chromosome(basis, s.nx, s.ny, modes),
+        x, y = _grid(design)
+        basis, modes = design.surface.resolved(design.ga.optimizer)
+        return cls(design, x, y, make_chromosome(basis, x.size, y.size, modes),
                    FabricationLimits.from_design(design, x, y))
 
     @property
@@ -205,8 +204,9 @@ def fingerprint(design) -> dict:
 
 
 def _grid(design) -> tuple[np.ndarray, np.ndarray]:
-    s = design.surface
-    return np.linspace(0.0, design.box.width, s.nx), np.linspace(0.0, design.box.depth, s.ny)
+    """The optimiser's grid nodes (x, y), mm (`grid_nodes`: the design's or the default)."""
+    nx, ny = grid_nodes(design)
+    return np.linspace(0.0, design.box.width, nx), np.linspace(0.0, design.box.depth, ny)
 
 
 def _new_optimizer(design):
@@ -455,7 +455,7 @@ def _finish(design, scene, opt, x, y, out_dir: Path) -> OptimizeResult:
             "run_seed": ga.seed,
             "selection_fitness": fitness,
             "selection_photons": ga.photons,
-            "grid": [design.surface.nx, design.surface.ny],
+            "grid": list(grid_nodes(design)),
             "genes": int(np.asarray(genes).size),
             "surface": dataclasses.asdict(design.surface),
             "ga": dataclasses.asdict(design.ga),

@@ -17,11 +17,28 @@ from pipeline.schema import at_least, in_range, one_of, parse_section, positive,
 #: individual (about 100 MB of planes each), already more than any box needs.
 MAX_GRID_NODES = 1024
 
+#: The default grid's nodes per side.
+GRID_NODES = 64
+#: The default grid of a parallel beam on a wall sensor under the portfolio: nodes along the
+#: window's longer side, the shorter side's in proportion (square cells; at least GRID_NODES).
+#: A directed beam's resonances are about +-1 mm wide, and the kernel traces two flat
+#: triangles per cell: on 64 x 64 nodes the facets themselves (1-2 mm wide) decide the light
+#: (on a zoo design's 97 x 59 mm window one radial profile traces 0.918 on 64 x 64 nodes, and
+#: 0.959 / 0.971 / 0.980 on 128 / 256 / 512 per side: docs/optimizer.md, "A finer grid").
+DIRECTED_GRID_NODES = 128
+
+
+def _grid_nodes_check(v) -> str | None:
+    return None if v == 0 else in_range(2, MAX_GRID_NODES)(v)
+
 
 @dataclass(frozen=True)
 class SurfaceSettings:
-    nx: int = setting(64, in_range(2, MAX_GRID_NODES), "grid nodes along x (the optimiser's default grid)")
-    ny: int = setting(64, in_range(2, MAX_GRID_NODES), "grid nodes along y")
+    nx: int = setting(0, _grid_nodes_check, "grid nodes along x (the optimiser's grid); 0: the "
+                      f"default, {DIRECTED_GRID_NODES} nodes along the window's longer side and the "
+                      f"shorter in proportion for a parallel beam on a wall sensor and the portfolio "
+                      f"optimiser (at least {GRID_NODES}), else {GRID_NODES}")
+    ny: int = setting(0, _grid_nodes_check, "grid nodes along y; 0: the default (as nx)")
     basis: str = setting("auto", one_of("auto", "fft", "legendre"),
                          "chromosome: legendre (tensor-product Legendre polynomials: non-periodic, "
                          "quadratics exact), fft (the paper's 2-D real FFT of the grid), or auto: "
@@ -47,6 +64,9 @@ class SurfaceSettings:
     def validate_against(s: "SurfaceSettings", design) -> tuple[str, str] | None:
         optimizer = getattr(getattr(design, "ga", None), "optimizer", "portfolio")
         basis, modes = s.resolved(optimizer)
+        if design is not None:
+            nx, ny = grid_nodes(design, s)
+            s = dataclasses.replace(s, nx=nx, ny=ny)
         if basis == "legendre":
             if modes > min(s.nx, s.ny):
                 return "modes", f"modes = {modes} exceeds the grid ({s.nx} x {s.ny} nodes)"
@@ -60,6 +80,29 @@ class SurfaceSettings:
         if modes and modes > s.nx // 2 + 1:
             return "modes", f"modes = {modes} exceeds nx//2+1 = {s.nx // 2 + 1}"
         return None
+
+
+def grid_nodes(design, surface: SurfaceSettings | None = None) -> tuple[int, int]:
+    """(nx, ny): the optimiser's grid for `design` (its `[surface]` nx, ny; 0 resolved).
+
+    A 0 takes the default: for a parallel beam on a wall sensor searched by
+    the portfolio, DIRECTED_GRID_NODES along the window's longer side and the
+    shorter side in proportion (at least GRID_NODES); otherwise GRID_NODES.
+    A window sensor's optimum is a paraboloid focusing after one reflection,
+    which the facets do not decide (on 16 zoo designs the finer grid gave the
+    same results in 1.3-1.7x the time); the paper's GA and pycma keep
+    GRID_NODES (their FFT chromosome has a gene per mode of the grid).
+    """
+    s = design.surface if surface is None else surface
+    nx, ny = GRID_NODES, GRID_NODES
+    optimizer = getattr(getattr(design, "ga", None), "optimizer", "portfolio")
+    on_wall = any(sensor.face != "window" for sensor in design.sensors)
+    if design.source.kind == "parallel" and on_wall and optimizer == "portfolio":
+        w, d = design.box.width, design.box.depth
+        cells = (DIRECTED_GRID_NODES - 1) / max(w, d)     # per mm, square cells
+        nx = max(GRID_NODES, round(cells * w) + 1)
+        ny = max(GRID_NODES, round(cells * d) + 1)
+    return (s.nx or nx), (s.ny or ny)
 
 
 @dataclass(frozen=True)

@@ -63,6 +63,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from pipeline.design import design_from_dict  # noqa: E402
+from pipeline.ga.settings import grid_axes, grid_nodes  # noqa: E402
 
 FAMILIES = ("parallel-window", "parallel-wall", "isotropic-window", "isotropic-wall",
             "lambertian-window", "lambertian-wall")
@@ -124,20 +125,11 @@ def generate_zoo(seed: int, per_family: int = 4, perfect: bool = False) -> list[
 # ---- the problem every baseline sees -------------------------------------------------
 
 def on_ours_grid(design):
-    """`design` with ours' grid written out (`grid_nodes`: 128 nodes along a parallel beam's
-    window), so that every method, the paper's GA too, searches and is traced on one grid."""
-    from pipeline.ga.settings import grid_nodes
-
+    """`design` with ours' grid written out (`grid_nodes`: 128 nodes along the window of a
+    parallel beam on a wall sensor), so that every method, the paper's GA too, searches and
+    is traced on one grid."""
     nx, ny = grid_nodes(design)
     return design.replace(surface=dataclasses.replace(design.surface, nx=nx, ny=ny))
-
-
-def zoo_grid(design) -> tuple[np.ndarray, np.ndarray]:
-    """The grid nodes (x, y) every method of `design` is traced on, mm."""
-    from pipeline.ga.settings import grid_nodes
-
-    nx, ny = grid_nodes(design)
-    return np.linspace(0, design.box.width, nx), np.linspace(0, design.box.depth, ny)
 
 
 class Generic:
@@ -149,7 +141,7 @@ class Generic:
         from pipeline.trace.scene import Scene
 
         self.design = design
-        self.x, self.y = zoo_grid(design)
+        self.x, self.y = grid_axes(design)
         self.chrom = LegendreChromosome(self.x.size, self.y.size, GENERIC_MODES)
         self.limits = FabricationLimits.from_design(design, self.x, self.y)
         self.scene = Scene.from_design(design)
@@ -280,7 +272,7 @@ def final_efficiencies(design, zs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     from pipeline.trace.kernel import trace_population
     from pipeline.trace.scene import Scene
 
-    x, y = zoo_grid(design)
+    x, y = grid_axes(design)
     res = trace_population(Scene.from_design(design), x, y, zs, FINAL_PHOTONS, FINAL_SEED)
     return res.efficiency, res.stderr
 
@@ -292,7 +284,7 @@ def paraboloid_bound(design) -> float | None:
     from pipeline.ga.families import paraboloid_family
     from pipeline.ga.fabrication import FabricationLimits
 
-    x, y = zoo_grid(design)
+    x, y = grid_axes(design)
     fam = paraboloid_family(design, x, y, n_vertex=1, n_focal=40)
     focused = [k for k, n in enumerate(fam.names) if n.startswith("focused")]
     if not focused:
@@ -377,7 +369,7 @@ def part_face(design, stl: Path) -> dict:
     from pipeline.verify.face import face_limits, optical_face
 
     face = optical_face(load_reflector_mesh(stl), design.box.width, design.box.depth,
-                        *(v.size for v in zoo_grid(design)))
+                        *grid_nodes(design))
     return face_limits(design, face)
 
 

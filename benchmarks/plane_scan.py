@@ -34,7 +34,7 @@ import pipeline.ga.portfolio as portfolio  # noqa: E402
 from pipeline.design import design_from_dict  # noqa: E402
 from pipeline.ga.evaluate import LocalEvaluator  # noqa: E402
 from pipeline.ga.fabrication import FabricationLimits  # noqa: E402
-from pipeline.ga.settings import grid_nodes  # noqa: E402
+from pipeline.ga.settings import grid_axes  # noqa: E402
 from pipeline.trace.kernel import trace_population  # noqa: E402
 from pipeline.trace.scene import Scene  # noqa: E402
 
@@ -75,9 +75,7 @@ def main(argv=None) -> int:
     for i in picks:
         fam, table = zoo[i]
         design = design_from_dict(table)
-        nx, ny = grid_nodes(design)
-        x = np.linspace(0.0, design.box.width, nx)
-        y = np.linspace(0.0, design.box.depth, ny)
+        x, y = grid_axes(design)
         chosen = {c: [chosen_height(design, x, y, s, c) for s in range(1, args.seeds + 1)] for c in caps}
         limits = FabricationLimits.from_design(design, x, y)
         heights = np.concatenate([np.linspace(float(limits.floor), design.box.height, TRUTH_LEVELS)]

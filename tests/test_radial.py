@@ -8,9 +8,9 @@ import numpy as np
 import pytest
 
 from pipeline.design import design_from_dict, load_design
+from pipeline.ga.fabrication import FabricationLimits
 from pipeline.ga.portfolio import RADIAL_SHARE, Portfolio
 from pipeline.ga.radial import SCAN_CUBIC, SCAN_QUADRATIC, foot_point, radial_basis, radial_scan
-from pipeline.ga.fabrication import FabricationLimits
 from pipeline.ga.run import optimize
 from pipeline.ga.settings import grid_nodes
 from pipeline.surface_io import Heightfield

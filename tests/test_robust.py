@@ -13,9 +13,9 @@ from ga_helpers import tiny_design
 from pipeline.design import load_design
 from pipeline.errors import InputError
 from pipeline.ga.evaluate import LocalEvaluator
-from pipeline.ga.settings import grid_nodes
 from pipeline.ga.robust import RobustEvaluator, as_built_scene, make_robust_evaluator
 from pipeline.ga.run import optimize
+from pipeline.ga.settings import grid_axes
 from pipeline.surface_io import load_surface
 from pipeline.tolerance.settings import ToleranceSettings
 from pipeline.trace.kernel import trace_population
@@ -28,9 +28,7 @@ RESONANCE = Path(__file__).parent / "data" / "arapuca-parallel-resonance.npz"
 def _robust(design, tolerance: ToleranceSettings, photons=2000, batches=10):
     design = design.replace(tolerance=tolerance, ga=dataclasses.replace(design.ga, photons=photons,
                                                                         batches=batches))
-    nx, ny = grid_nodes(design)
-    x = np.linspace(0, design.box.width, nx)
-    y = np.linspace(0, design.box.depth, ny)
+    x, y = grid_axes(design)
     return design, make_robust_evaluator(design, x, y)
 
 

@@ -36,7 +36,7 @@ from pipeline.ga.fabrication import FabricationLimits
 from pipeline.ga.portfolio import Portfolio, Request
 from pipeline.ga.population import (focused_radii, focused_sections, plane_heights,
                                    sphere_radii, sphere_sections)
-from pipeline.ga.settings import grid_nodes
+from pipeline.ga.settings import grid_axes, grid_nodes
 from pipeline.surface_io import Heightfield, save_surface
 
 log = logging.getLogger(__name__)
@@ -78,7 +78,7 @@ class Problem:
 
     @classmethod
     def from_design(cls, design) -> "Problem":
-        x, y = _grid(design)
+        x, y = grid_axes(design)
         basis, modes = design.surface.resolved(design.ga.optimizer)
         return cls(design, x, y, make_chromosome(basis, x.size, y.size, modes),
                    FabricationLimits.from_design(design, x, y))
@@ -203,17 +203,11 @@ def fingerprint(design) -> dict:
     return json.loads(json.dumps(fp))
 
 
-def _grid(design) -> tuple[np.ndarray, np.ndarray]:
-    """The optimiser's grid nodes (x, y), mm (`grid_nodes`: the design's or the default)."""
-    nx, ny = grid_nodes(design)
-    return np.linspace(0.0, design.box.width, nx), np.linspace(0.0, design.box.depth, ny)
-
-
 def _new_optimizer(design):
     ga = design.ga
     rng = np.random.default_rng(np.random.SeedSequence(ga.seed, spawn_key=(0,)))
     if ga.optimizer == "portfolio":
-        return Portfolio(design, *_grid(design), rng)
+        return Portfolio(design, *grid_axes(design), rng)
     problem = Problem.from_design(design)
     genes = problem.initial_genes(ga.population)
     if ga.optimizer == "cmaes":
@@ -227,7 +221,7 @@ def _new_optimizer(design):
 
 def _restore(design, arrays, meta):
     if meta["optimizer"] == "portfolio":
-        return Portfolio.restore(design, *_grid(design), arrays, meta["state"])
+        return Portfolio.restore(design, *grid_axes(design), arrays, meta["state"])
     problem = Problem.from_design(design)
     if meta["optimizer"] == "cmaes":
         from pipeline.ga.cmaes import CMAES
@@ -299,7 +293,7 @@ def optimize(design, out_dir: str | Path, *, resume: bool = False, workers: int 
 
         remove_temporaries(out_dir)        # a killed run's half-written checkpoint, if any
 
-    x, y = _grid(design)
+    x, y = grid_axes(design)
     scene = Scene.from_design(design)
     own_evaluator = evaluator is None
     if own_evaluator:

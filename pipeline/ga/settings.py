@@ -10,6 +10,8 @@ from __future__ import annotations
 import dataclasses
 from dataclasses import dataclass
 
+import numpy as np
+
 from pipeline.errors import InputError
 from pipeline.schema import at_least, in_range, one_of, parse_section, positive, setting
 
@@ -103,6 +105,12 @@ def grid_nodes(design, surface: SurfaceSettings | None = None) -> tuple[int, int
         nx = max(GRID_NODES, round(cells * w) + 1)
         ny = max(GRID_NODES, round(cells * d) + 1)
     return (s.nx or nx), (s.ny or ny)
+
+
+def grid_axes(design) -> tuple[np.ndarray, np.ndarray]:
+    """The optimiser's grid nodes ``(x (nx,), y (ny,))`` from wall to wall, mm (`grid_nodes`)."""
+    nx, ny = grid_nodes(design)
+    return np.linspace(0.0, design.box.width, nx), np.linspace(0.0, design.box.depth, ny)
 
 
 @dataclass(frozen=True)

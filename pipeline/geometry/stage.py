@@ -512,6 +512,10 @@ def _efficiency(design, hf: Heightfield, part: Part) -> dict:
                                         "(the kernel's diagonal split)")
         out["smoothed"]["grid_vs_smoothed_max_mm"] = chord_error(part.smoothing.surface, smoothed.x,
                                                                  smoothed.y, smoothed.z)
+        # the nodes this trace used: verify reads the face back from the part at them and traces
+        # it on its own photons, a pair with the mesh engine (pipeline.verify.paired)
+        out["smoothed"]["grid"] = {"x_mm": [float(v) for v in smoothed.x],
+                                   "y_mm": [float(v) for v in smoothed.y]}
         note = _face_loss_note(design, out, part.smoothing)
         if note:
             out["difference"]["note"] = note

@@ -23,14 +23,18 @@ def allowed_shortfall(settings, claimed: float, claimed_err: float, err: float) 
     return settings.tolerance * math.hypot(err, claimed_err) + settings.max_loss * claimed
 
 
-def efficiency_checks(result, claims: dict, settings) -> dict:
+def efficiency_checks(result, claims: dict, settings, pair: dict | None = None) -> dict:
     """The re-traced efficiency against the claims, as checks.
 
     ``efficiency``: against the optimiser's claim, one-sided -- the part may
     not fall short by more than ``tolerance`` combined standard errors plus
-    ``max_loss`` times the claim (a relative loss).  ``engines_agree``: against the kernel on the very face the
-    part carries (geometry.json's smoothed efficiency), two-sided -- the
-    engines (and the export) agree within ``tolerance`` standard errors.
+    ``max_loss`` times the claim (a relative loss).  ``engines_agree``: the
+    kernel on the very face the part carries.  With `pair` holding the
+    kernel's trace of that face on the same photons (`paired.kernel_pair`),
+    the two are compared on their shared photons (`paired.paired_check`); else,
+    against geometry.json's smoothed efficiency, two-sided -- the engines
+    (and the export) agree within ``tolerance`` combined standard errors,
+    and ``pairing`` says why the photons could not be paired.
     """
     eff, err = result.efficiency, result.stderr
     tol = settings.tolerance
@@ -53,7 +57,11 @@ def efficiency_checks(result, claims: dict, settings) -> dict:
                     "standard errors / claimed)",
             "z": z, "claim": c, "shortfall": claimed - eff, "max_loss": settings.max_loss}
     s = claims.get("smoothed")
-    if s is None:
+    if pair is not None and "kernel" in pair:
+        from pipeline.verify.paired import paired_check
+
+        out["engines_agree"] = paired_check(result, pair, tol)
+    elif s is None:
         out["engines_agree"] = {"value": None, "limit": tol, "pass": None, "unit": "standard errors",
                                 "rule": "", "skipped": "geometry.json has no smoothed-face efficiency"}
     else:
@@ -62,7 +70,9 @@ def efficiency_checks(result, claims: dict, settings) -> dict:
             "value": z, "limit": tol, "pass": bool(abs(z) <= tol), "unit": "standard errors",
             "rule": f"|{result.engine} engine on the part - kernel on its optical face| in combined "
                     "standard errors <= limit",
-            "claim": s}
+            "paired": False, "claim": s}
+        if pair is not None and "reason" in pair:
+            out["engines_agree"]["pairing"] = pair["reason"]
     return out
 
 

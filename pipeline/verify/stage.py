@@ -204,7 +204,14 @@ def verify(design, mesh_path, photons: int | None = None, seed: int | None = Non
         # did not run is "not run" (verdict incomplete), and `--skip tolerance` leaves it out
         checks["tolerance"] = tolerance_check
     timings["tolerance_s"] = time.perf_counter() - t0
-    checks = with_states(efficiency_checks(result, claims, v) | checks, skip)
+    pair = None
+    if "engines_agree" not in skip:
+        from pipeline.verify.paired import kernel_pair
+
+        t0 = time.perf_counter()
+        pair = kernel_pair(design, mesh, path, claims["geometry"], result)
+        timings["paired_kernel_s"] = time.perf_counter() - t0
+    checks = with_states(efficiency_checks(result, claims, v, pair) | checks, skip)
 
     doc = verify_document(design, path, fmt, mesh, result, claims, checks, timings)
     if tolerance_doc is not None:

@@ -1,0 +1,111 @@
+"""`engines_agree` on shared photons: the kernel on the part's own face beside the mesh engine.
+
+Real parts from `pipeline.geometry.stage.shape`; the defects are made with
+trimesh.  Each test states what the two-sample rule it replaced (the mesh
+engine against geometry.json's own kernel trace, in combined standard
+errors) said on the same part, and asserts it, so the test fails where the
+old rule would have been right.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+
+import numpy as np
+import trimesh
+
+import helpers_verify as hv
+from pipeline.design import load_design
+from pipeline.geometry.stage import build_part, shape
+from pipeline.surface_io import Heightfield
+from pipeline.verify.claims import z_score
+from pipeline.verify.paired import part_face, traced_nodes
+from pipeline.verify.stage import verify
+
+PHOTONS = 40_000
+
+
+def _isotropic_part(folder, efficiency_photons: int = 4000, seed: int = 1, surface=None):
+    """The verify fixture's cell with an isotropic source, shaped; returns the design."""
+    path = hv.write_design(folder)
+    text = path.read_text().replace('kind = "parallel"', 'kind = "isotropic"')
+    text = text.replace("efficiency_photons = 4000", f"efficiency_photons = {efficiency_photons}")
+    path.write_text(text + f"\n[ga]\nseed = {seed}\n")
+    design = load_design(path)
+    shape(design, surface if surface is not None else hv.paraboloid(), folder, source="test")
+    return design
+
+
+def _two_sample_z(doc, folder) -> float:
+    """What the old rule computed: the part against geometry.json's smoothed face, two samples."""
+    claim = json.loads((folder / "geometry.json").read_text())["efficiency"]["smoothed"]
+    return z_score(doc["efficiency"], doc["stderr"], claim["efficiency"], claim["stderr"])
+
+
+def _vouch(folder, stl) -> None:
+    """geometry.json lists `stl` as its STL: an export that wrote this file."""
+    g = json.loads((folder / "geometry.json").read_text())
+    g["files"]["stl"]["sha256"] = hashlib.sha256(stl.read_bytes()).hexdigest()
+    (folder / "geometry.json").write_text(json.dumps(g))
+
+
+def test_an_unlucky_trace_in_geometry_json_no_longer_fails_a_good_part(tmp_path):
+    """geometry.json's 1,000 photons of seed 495 read 0.064 on a face that catches 0.090."""
+    design = _isotropic_part(tmp_path, efficiency_photons=1000, seed=495)
+    doc = verify(design, tmp_path / "reflector.stl", photons=PHOTONS, write=False, skip=("efficiency",))
+    agree = doc["checks"]["engines_agree"]
+    assert _two_sample_z(doc, tmp_path) > 3          # the old rule failed this good part
+    assert agree["paired"] and agree["status"] == "pass" and doc["verdict"] == "pass"
+    assert abs(agree["net_detected"]) <= 2           # the same photons, the same face
+    export = agree["export"]
+    assert (export["photons"], export["seed"]) == (1000, 495)
+    assert abs(export["face_detected"] - export["claimed_detected"]) <= 1
+    assert agree["face"]["from_rays"] == 0           # every node of this face is a vertex of the part
+
+
+def test_a_stray_plate_in_the_part_fails_engines_agree_where_the_two_sample_rule_passed(tmp_path):
+    """A 5 x 5 mm plate under the face (an export that left a sliver in the trap) lifts the part's
+    light by a tenth; the kernel's face read at the nodes holds it only as a heightfield can."""
+    design = _isotropic_part(tmp_path)
+    good = trimesh.load(tmp_path / "reflector.stl")
+    plate = trimesh.creation.box(extents=(5.0, 5.0, 0.2))
+    plate.apply_translation((8.0, 15.0, 2.0))        # corners off the 16 x 16 nodes
+    bad = tmp_path / "with-plate.stl"
+    trimesh.util.concatenate([good, plate]).export(bad)
+    _vouch(tmp_path, bad)
+    doc = verify(design, bad, photons=PHOTONS, write=False, skip=("efficiency",))
+    agree = doc["checks"]["engines_agree"]
+    assert abs(_two_sample_z(doc, tmp_path)) < 3     # the old rule let it pass
+    assert agree["paired"] and abs(agree["value"]) > 3 and agree["status"] == "fail"
+    assert "engines_agree" in doc["failures"]
+
+
+def test_the_face_read_back_from_a_creased_part_is_the_face_the_geometry_stage_traced(tmp_path):
+    """A paraboloid cut by the box top: a plateau, so the kernel's grid is refined and most nodes
+    are read by rays, those on the walls too (a ray on the wall plane slips past the edge)."""
+    c = hv.W / 2
+    dome = Heightfield.from_function(hv.W, hv.D, 16, 16,
+                                     lambda X, Y: np.minimum(12.0 - ((X - c) ** 2 + (Y - c) ** 2) / 36.0,
+                                                             hv.H))
+    design = _isotropic_part(tmp_path, surface=dome)
+    geometry = json.loads((tmp_path / "geometry.json").read_text())
+    x, y = traced_nodes(geometry)
+    smoothed = build_part(design, dome).smoothed_heightfield
+    assert x.size > 16 and np.array_equal(x, smoothed.x) and np.array_equal(y, smoothed.y)
+    face, from_rays = part_face(trimesh.load(tmp_path / "reflector.stl"), x, y)
+    assert from_rays > 0
+    assert np.abs(face.z - smoothed.z).max() < 1e-4
+    doc = verify(design, tmp_path / "reflector.stl", photons=PHOTONS, write=False, skip=("efficiency",))
+    assert doc["checks"]["engines_agree"]["status"] == "pass"
+    assert doc["checks"]["engines_agree"]["face"]["from_rays"] == from_rays
+
+
+def test_a_step_part_falls_back_to_the_two_sample_rule_and_says_why(tmp_path):
+    """The STEP carries a B-spline, tessellated afresh on reading: its triangles are not the face's."""
+    _, design = hv.make_part(tmp_path)
+    doc = verify(design, tmp_path / "reflector.step", photons=PHOTONS, write=False)
+    agree = doc["checks"]["engines_agree"]
+    assert agree["paired"] is False and "reflector.step" in agree["pairing"]
+    assert agree["value"] == _two_sample_z(doc, tmp_path)
+    assert agree["status"] == "pass"

@@ -62,6 +62,8 @@ def test_an_unlucky_trace_in_geometry_json_no_longer_fails_a_good_part(tmp_path)
     assert (export["photons"], export["seed"]) == (1000, 495)
     assert abs(export["face_detected"] - export["claimed_detected"]) <= 1
     assert agree["face"]["from_rays"] == 0           # every node of this face is a vertex of the part
+    threemf = verify(design, tmp_path / "reflector.3mf", photons=PHOTONS, write=False, skip=("efficiency",))
+    assert threemf["checks"]["engines_agree"]["paired"] and threemf["verdict"] == "pass"
 
 
 def test_a_stray_plate_in_the_part_fails_engines_agree_where_the_two_sample_rule_passed(tmp_path):

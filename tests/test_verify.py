@@ -171,22 +171,26 @@ def test_bad_claim_file_exit_2(good, tmp_path, capsys):
 
 
 def test_engines_agree_on_exported_paraboloid(tmp_path):
-    """Kernel on the part's optical face vs Embree on the exported part: within 3 combined SE."""
+    """Kernel on the part's optical face vs Embree on the exported part, on the same photons:
+    within the rounding bounds of `pipeline.tolerances.PAIRED` (an uncreased face: the kernel's
+    grid is the part's triangles)."""
     from pipeline.geometry.stage import build_part
+    from pipeline.tolerances import PAIRED
     from pipeline.trace.kernel import trace_heightfield
     from pipeline.trace.result import binomial_stderr
     from pipeline.trace.scene import Scene
-    from pipeline.verify.claims import z_score
     from pipeline.verify.retrace import retrace
 
     design = load_design(hv.write_design(tmp_path))
     part = build_part(design, hv.paraboloid())
+    assert part.trace_refine == 1 and not part.creased
     n = 40_000
+    early = PAIRED.early_reflections + 1
     for kind in ("parallel", "isotropic"):
         d = design.replace(source=design.source.__class__(kind=kind))
-        k = trace_heightfield(Scene.from_design(d), part.smoothed_heightfield, n, seed=11)
+        k = trace_heightfield(Scene.from_design(d), part.smoothed_heightfield, n, seed=12)
         m = retrace(d, part.mesh, n, seed=12)
-        z = z_score(m.efficiency, m.stderr, k.efficiency, k.stderr)
-        assert abs(z) < 3, (kind, k.efficiency, m.efficiency, z)
+        assert abs(m.detected - k.detected) <= PAIRED.detected(n), (kind, k.detected, m.detected)
+        assert abs(int(m.histogram[:early].sum()) - int(k.histogram[:early].sum())) <= PAIRED.early(n)
         assert m.escaped == 0
     assert binomial_stderr(k.detected, n) > 0          # the isotropic case is not trivial

@@ -1,10 +1,10 @@
 """`engines_agree` on shared photons: the kernel on the part's own face beside the mesh engine.
 
 Real parts from `pipeline.geometry.stage.shape`; the defects are made with
-trimesh.  Each test states what the two-sample rule it replaced (the mesh
-engine against geometry.json's own kernel trace, in combined standard
-errors) said on the same part, and asserts it, so the test fails where the
-old rule would have been right.
+trimesh.  Where the paired rule and the two-sample rule it replaced (the
+mesh engine against geometry.json's own kernel trace, in combined standard
+errors) differ, the test also asserts what the old rule said on the same
+part, so it fails where the old rule would have been right.
 """
 
 from __future__ import annotations

@@ -34,20 +34,32 @@ def optical_face(mesh, width: float, depth: float, nx: int, ny: int | None = Non
     ValueError
         A ray up through the window misses the part.
     """
-    from pipeline.verify.rays import PartRays
-
     ny = nx if ny is None else ny
     x, y = np.linspace(0.0, width, nx), np.linspace(0.0, depth, ny)
+    return Heightfield(x, y, heights_up(mesh, x, y, inset=1e-4 * max(width, depth), start=-1.0))
+
+
+def heights_up(mesh, x: np.ndarray, y: np.ndarray, inset: float, start: float) -> np.ndarray:
+    """(ny, nx) heights (mm) of the lowest hits of vertical rays up from z = `start` at the nodes.
+
+    Nodes on the grid's edges (the walls) are moved `inset` inside: a ray
+    exactly on a wall plane may slip past the part's edge.
+
+    Raises
+    ------
+    ValueError
+        A ray up through the window misses the part.
+    """
+    from pipeline.verify.rays import PartRays
+
     X, Y = np.meshgrid(x, y)
-    inset = 1e-4 * max(width, depth)       # a ray exactly on a wall plane may slip past the edge
-    start = -1.0
-    origins = np.column_stack([np.clip(X.ravel(), inset, width - inset),
-                               np.clip(Y.ravel(), inset, depth - inset), np.full(X.size, start)])
+    origins = np.column_stack([np.clip(X.ravel(), x[0] + inset, x[-1] - inset),
+                               np.clip(Y.ravel(), y[0] + inset, y[-1] - inset), np.full(X.size, start)])
     with PartRays(mesh) as rays:
         t, _ = rays.cast(origins, np.tile([0.0, 0.0, 1.0], (X.size, 1)))
     if not np.isfinite(t).all():
         raise ValueError(f"{int(np.sum(~np.isfinite(t)))} of {t.size} rays up through the window miss the part")
-    return Heightfield(x, y, (start + t).reshape(X.shape))
+    return (start + t).reshape(X.shape)
 
 
 def face_limits(design, face: Heightfield) -> dict:

@@ -87,21 +87,12 @@ def part_face(mesh, x: np.ndarray, y: np.ndarray) -> tuple[Heightfield, int]:
     """
     from scipy.spatial import cKDTree
 
-    from pipeline.verify.rays import PartRays
+    from pipeline.verify.face import heights_up
 
     X, Y = np.meshgrid(x, y)
     nodes = np.column_stack([X.ravel(), Y.ravel()])
     v = np.asarray(mesh.vertices, dtype=np.float64)
-    start = float(v[:, 2].min()) - 1.0
-    # a ray exactly on a wall plane may slip past the face's edge: step NODE_MM inside
-    xy = np.column_stack([np.clip(nodes[:, 0], x[0] + NODE_MM, x[-1] - NODE_MM),
-                          np.clip(nodes[:, 1], y[0] + NODE_MM, y[-1] - NODE_MM)])
-    with PartRays(mesh) as rays:
-        t, _ = rays.cast(np.column_stack([xy, np.full(len(xy), start)]),
-                         np.tile([0.0, 0.0, 1.0], (len(xy), 1)))
-    if not np.isfinite(t).all():
-        raise ValueError(f"{int(np.sum(~np.isfinite(t)))} rays up through the window miss the part")
-    hit = start + t
+    hit = heights_up(mesh, x, y, inset=NODE_MM, start=float(v[:, 2].min()) - 1.0).ravel()
     # the few nearest vertices of each node: on a wall the lip's share the face's x, y
     dist, idx = cKDTree(v[:, :2]).query(nodes, k=VERTICES_PER_NODE, distance_upper_bound=NODE_MM)
     heights = np.where(np.isfinite(dist), v[np.minimum(idx, len(v) - 1), 2], np.inf)

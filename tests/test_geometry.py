@@ -669,6 +669,55 @@ def test_a_zoo_part_with_a_plateau_on_the_top_exports_one_step_solid(tmp_path):
     assert abs(info["step"]["volume_vs_stl_rel"]) < 1e-3
 
 
+#: The default's optimum of zoo seed 8's isotropic-window-3: a funnel down to the window
+#: SiPM (pipeline/ga/funnel.py), its spout and rim rounded to the smallest radius.
+ZOO_FUNNEL = {
+    "box": {"width": 91.32912948946674, "depth": 87.98511828837654, "height": 20.00174743848663},
+    "sensor": {"face": "window", "center": [5.758436750712737, 45.16181096310387],
+               "size": [4.690367825645544, 4.690367825645544]},
+    "source": {"kind": "isotropic"},
+    "optics": {"max_reflections": 50, "reflectivity": {
+        "reflector": 0.9989692010044969, "walls": 0.9637819938637174, "window": 0.9092047810370617}}}
+
+
+def test_a_funnel_is_built_as_the_optimiser_proposed_it(tmp_path):
+    """The funnel's spout is as tight as the part may curve: the geometry stage must fit it
+    through its nodes, not round it further, and export one closed solid (STL and STEP)."""
+    import trimesh
+
+    design, hf = _zoo_part("zoo8-isotropic-window-3-funnel.npz", ZOO_FUNNEL, step=True)
+    j = np.argmin(np.abs(hf.x - 5.76))
+    i = np.argmin(np.abs(hf.y - 45.16))
+    assert hf.z[i, j] < np.median(hf.z) - 2.0                          # the spout over the SiPM
+    info = shape(design, hf, tmp_path)
+    assert info["smoothing"]["exact"] and info["smoothing"]["departure_max_mm"] <= EXACT_FIT_MM + 1e-12
+    assert info["step"]["reimported"]["solids"] == 1
+    mesh = trimesh.load(tmp_path / "reflector.stl")
+    assert mesh.is_watertight and len(mesh.split(only_watertight=False)) == 1
+
+
+#: A zoo optimum (seed 1, Lambertian light, a funnel over its window SiPM) whose face meets
+#: the floor in a shallow valley between grid nodes.
+ZOO_FLOOR_VALLEY = {
+    "box": {"width": 83.51120631576717, "depth": 81.04487769557952, "height": 29.83678337720865},
+    "sensor": {"face": "window", "center": [77.82987743718446, 58.97147527829754],
+               "size": [4.810828806521981, 4.810828806521981]},
+    "source": {"kind": "lambertian"},
+    "optics": {"max_reflections": 50, "reflectivity": {
+        "reflector": 0.9641513589505604, "walls": 0.9380981539293087, "window": 0.938149293263992}}}
+
+
+def test_a_face_creased_by_the_floor_between_points_of_the_chord_estimate_is_meshed_within_tolerance(tmp_path):
+    """The chord error peaks on a clip plane's crease, wherever it cuts a triangle: sampled at
+    7 points per triangle, this face read under 0.04 mm where the rays up through the window
+    found 0.0508 mm, and `pipeline shape` refused the optimiser's own result (mesh_tolerance
+    0.05 mm).  Creased triangles are sampled on a 45-point lattice and refined until within."""
+    design, hf = _zoo_part("zoo1-lambertian-window-2.npz", ZOO_FLOOR_VALLEY, step=False)
+    info = shape(design, hf, tmp_path)
+    dep = info["optical_face_departure"]
+    assert dep["max_mm"] <= design.geometry.mesh_tolerance and dep["rays"] == 4000
+
+
 #: A zoo optimum (seed 2) whose STEP solid is invalid with its face fitted to 0.5 um.
 ZOO_TIGHT_STEP = {
     "box": {"width": 84.660542200236, "depth": 83.5803514559474, "height": 14.500417651734923},

@@ -10,6 +10,10 @@ measured on the generated zoo (benchmarks/design_zoo.py, docs/results.md).
 2. **Plane scan.**  The best plane's height, scanned on common photons (two
    passes of `PLANE_LEVELS` heights; for a faint diffuse cell on more photons,
    enough to resolve its planes).
+   **Funnel scan** (diffuse light on a window sensor, `funnel.py`): planes with
+   a funnel down to each window sensor, on common photons beside the best plane
+   and the best so far; the funnel's depth and slope are two more genes of every
+   later run, so the search and the refine can keep, reshape or drop it.
 3. **Radial scan and runs** (a directed beam and a wall sensor).  Each wall
    sensor's radial profile (`radial.py`: a ceiling symmetric about the
    sensor's foot sends every photon of the beam towards it; at most
@@ -64,6 +68,7 @@ from pipeline.ga.chromosome import LegendreChromosome
 from pipeline.ga.cma_search import CMASearch
 from pipeline.ga.fabrication import FabricationLimits
 from pipeline.ga.families import random_quadratics, starting_surfaces
+from pipeline.ga.funnel import FunnelGenes, has_funnel
 from pipeline.ga.guide import GuideGene
 from pipeline.ga.sensors import design_sensors
 from pipeline.ga.race import Race
@@ -184,6 +189,17 @@ PLANE_ALPHA = 0.025
 #: first step (fraction of its range) in local, wide and refine runs.
 GUIDE_LEVELS = 5
 GUIDE_STEPS = (0.05, 0.25, 0.02)
+#: Isotropic or Lambertian light on a window sensor (`funnel.py`): after the plane scan,
+#: planes with a funnel over each window sensor are scanned on FUNNEL_PHOTONS x `photons`
+#: common photons, beside the best plane and the best so far: caps at these fractions of the
+#: height above the floor, depths at these fractions of the cap's height (1: the spout
+#: reaches the floor), slopes at these fractions of the steepest buildable
+#: (`geometry.max_slope`).  0 levels: no funnel genes.
+FUNNEL_CAPS = (0.1, 0.2, 0.3, 0.45, 0.6, 0.8)
+FUNNEL_DEPTHS = (0.5, 1.0)
+FUNNEL_SLOPES = (0.25, 0.5, 0.75, 1.0)
+FUNNEL_LEVELS = len(FUNNEL_CAPS) * len(FUNNEL_DEPTHS) * len(FUNNEL_SLOPES)
+FUNNEL_PHOTONS = 2
 #: Race photons in the first round, as a multiple of `photons`; rounds double it.
 RACE_PHOTONS = 2
 RACE_ROUNDS = 4
@@ -259,9 +275,11 @@ class Portfolio:
         self.max_photons = int(ga.photons)
         self.min_photons = _photons(ga.photons / 4, self.batches)
         self.seed = int(ga.seed)
-        # [ga] guide: the light guide's bottom is one more gene, after the surface's
+        # [ga] guide: the light guide's bottom is one more gene, after the surface's; else, for
+        # diffuse light on a window sensor, the funnel's two (`funnel.py`)
         self.guide = GuideGene(design) if ga.guide else None
-        self.extra = 1 if self.guide is not None else 0
+        self.funnel = FunnelGenes(design, x, y) if has_funnel(design) and FUNNEL_LEVELS else None
+        self.extra = 1 if self.guide is not None else FunnelGenes.size if self.funnel is not None else 0
         # loop state: everything `state()` saves is in ARRAYS and META
         G, g = self.fine.size + self.extra, self.coarse.size + self.extra
         self.generation = -1
@@ -339,6 +357,8 @@ class Portfolio:
         chrom = self.fine if fine else self.coarse
         genes = np.atleast_2d(genes)
         z = chrom.decode(genes[:, :chrom.size])
+        if self.funnel is not None:
+            z = z - self.funnel.dip(genes[:, chrom.size:chrom.size + FunnelGenes.size])
         floor = None
         if self.guide is not None:
             floor = self.guide.floor(self.guide_bottom(genes, fine))[:, None, None]
@@ -374,6 +394,9 @@ class Portfolio:
             return self._request(self._plane_genes(), False, self._plane_photons(), common)
         if self.phase == "radial_scan":
             return self._request(self._radial_scan_genes(), True, self.max_photons, common)
+        if self.phase == "funnel_scan":
+            return self._request(self._funnel_scan_genes(), False,
+                                 _photons(FUNNEL_PHOTONS * self.max_photons, self.batches), common)
         if self.phase in ("search", "refine"):
             if self.es is None:
                 self._start_run()
@@ -415,6 +438,8 @@ class Portfolio:
         if extra > 0:
             genes = np.concatenate([genes, random_quadratics(self.coarse, self.height, extra, self.rng)])
             names += [f"random quadratic {k}" for k in range(extra)]
+        if self.funnel is not None:
+            genes = np.column_stack([genes, np.zeros((len(genes), FunnelGenes.size))])   # no funnel
         if self.guide is not None:
             # every surface over the design's guide; the planes also over guides across the range
             genes = np.column_stack([genes, np.full(len(genes), self.guide.start)])
@@ -467,14 +492,50 @@ class Portfolio:
         if self.plane_pass == 2:
             self.log.append({"phase": "planes", "run": "plane scan", "height": float(self.plane_genes[0]),
                              "fitness": self.plane_fitness, "photons": self._plane_photons()})
-            self.phase = "search"
+            self.phase = "funnel_scan" if self.funnel is not None else "search"
             if self.radial_sensors and self.evaluations < self._radial_end():
                 self.radial_order = self._radial_sensors_first()
                 self.phase = "radial_scan"
 
+    def _funnel_scan_genes(self) -> np.ndarray:
+        """The funnel scan as coarse genes: planes with a funnel over every window sensor (caps
+        FUNNEL_CAPS of the height above the floor; depths FUNNEL_DEPTHS of the cap's; slopes
+        FUNNEL_SLOPES of the steepest), then the best plane and the best so far, all on the
+        same photons, so the scan's best is a paired choice among them."""
+        low, H = float(self.limits.floor), self.height
+        cells = [(low + c * (H - low), d * c * (H - low), k * self.funnel.slope_max)
+                 for c in FUNNEL_CAPS for d in FUNNEL_DEPTHS for k in FUNNEL_SLOPES]
+        g = self.coarse.size
+        genes = np.zeros((len(cells) + 2, g + FunnelGenes.size))
+        genes[:len(cells), 0] = [c[0] for c in cells]
+        genes[:len(cells), g] = [c[1] for c in cells]
+        genes[:len(cells), g + 1] = [c[2] for c in cells]
+        genes[-2] = self._to_coarse(self.plane_genes)
+        genes[-1] = self._to_coarse(self.best_genes)
+        return genes
+
+    def _tell_funnel_scan(self, genes, fitness, samples) -> None:
+        best = int(np.argmax(fitness))
+        # the best so far was traced beside the cells, on the same photons: it may stay the best
+        self._set_best(self._to_fine(genes[best]), float(fitness[best]))
+        depth, slope = self.funnel.clip(genes[best, self.coarse.size:])
+        self.log.append({"phase": "funnel scan", "run": "funnel scan",
+                         "cells": len(genes) - 2, "best_noisy": float(fitness[best]),
+                         "best": ("the best so far" if best == len(genes) - 1 else
+                                  "the best plane" if best == len(genes) - 2 else
+                                  f"cap {genes[best, 0]:.3g} mm, depth {depth[0]:.3g} mm, "
+                                  f"slope {slope[0]:.3g}"),
+                         "best_plane_noisy": float(fitness[-2]),
+                         "best_so_far_noisy": float(fitness[-1])})
+        self.phase = "search"
+
     def _is_plane(self, genes: np.ndarray) -> np.ndarray:
-        """Which rows of coarse genes ``(P, g)`` are planes: every term but the mean height zero."""
-        return np.all(np.abs(genes[:, 1:self.coarse.size]) < 1e-9, axis=1)
+        """Which rows of coarse genes ``(P, g)`` are planes: every term but the mean height zero
+        (and no funnel)."""
+        flat = np.all(np.abs(genes[:, 1:self.coarse.size]) < 1e-9, axis=1)
+        if self.funnel is not None:
+            flat &= genes[:, self.coarse.size] <= 0.0
+        return flat
 
     def _plane_photons(self) -> int:
         """The plane scan's photons per plane: `PLANE_PHOTONS` x `photons`, or for diffuse light
@@ -517,7 +578,8 @@ class Portfolio:
             sigma = MIDDLE_STEP * H / surface_rms(self.middle)
             pop = 2 * (4 + int(3 * np.log(self.middle.size)))
             self.es = CMASearch(start, sigma, popsize=pop,
-                                scales=self._with_guide(np.ones(self.middle.size), sigma, GUIDE_STEPS[1]))
+                                scales=self._with_extras(np.ones(self.middle.size), sigma, GUIDE_STEPS[1],
+                                                         MIDDLE_STEP))
             self.refine_runs += 1
             label = f"refine {self.refine_runs}: middle chromosome, step {MIDDLE_STEP:g} H, population {pop}"
             kind = "middle"
@@ -534,7 +596,7 @@ class Portfolio:
             levels = self.fine.levels
             scales = REFINE_ORDER_SHRINK ** np.maximum(levels - (COARSE_MODES - 1), 0)
             sigma = step * H / surface_rms(self.fine, scales)
-            self.es = CMASearch(start, sigma, scales=self._with_guide(scales, sigma, GUIDE_STEPS[2]))
+            self.es = CMASearch(start, sigma, scales=self._with_extras(scales, sigma, GUIDE_STEPS[2], step))
             self.refine_runs += 1
             label = f"refine {self.refine_runs}"
         elif self._radial_due():
@@ -555,13 +617,15 @@ class Portfolio:
                 step = WIDE_STEP if k % 2 == 0 else WIDE_STEP / 3    # far, then nearer
                 sigma = step * H / self._coarse_rms
                 self.es = CMASearch(start, sigma, popsize=pop,
-                                    scales=self._with_guide(np.ones(self.coarse.size), sigma, GUIDE_STEPS[1]))
+                                    scales=self._with_extras(np.ones(self.coarse.size), sigma, GUIDE_STEPS[1],
+                                                             step))
                 label = f"wide from the best, step {step:.3g} H, population {pop}"
             else:
                 i = self.starts.pop(0)
                 sigma = START_STEP * H / self._coarse_rms
                 self.es = CMASearch(self.screen_genes[i], sigma,
-                                    scales=self._with_guide(np.ones(self.coarse.size), sigma, GUIDE_STEPS[0]))
+                                    scales=self._with_extras(np.ones(self.coarse.size), sigma, GUIDE_STEPS[0],
+                                                             START_STEP))
                 label = f"from {self._screen_label(i)}"
             self.runs += 1
         self.run_meta = {"label": label, "kind": kind, "radial": sensor, "radial_end": radial_end,
@@ -571,8 +635,14 @@ class Portfolio:
                          "lift_base": None if lift_base is None else lift_base.tolist()}
         self.run_meta["best_genes"] = self._lift(self.es.mean).tolist()
 
-    def _with_guide(self, scales: np.ndarray, sigma: float, fraction: float) -> np.ndarray | None:
-        """Per-gene scales with the guide gene's: its step `fraction` of the guide's range."""
+    def _with_extras(self, scales: np.ndarray, sigma: float, fraction: float,
+                     step: float) -> np.ndarray | None:
+        """Per-gene scales with the extra genes': the guide's first step `fraction` of its
+        range; the funnel's `step`, the run's own step as a fraction of the height, of each of
+        its ranges (a funnel moved further than the surface around it is a new start, not a
+        step)."""
+        if self.funnel is not None:
+            return np.append(scales, self.funnel.scales(step, sigma))
         if self.guide is None:
             return scales
         return np.append(scales, fraction * max(self.guide.span(), 1e-9) / sigma)
@@ -807,6 +877,8 @@ class Portfolio:
                 heights.append(top)
         genes = np.repeat(self.plane_genes[None], len(heights), axis=0)
         genes[:, 1:self.fine.size] = 0.0
+        if self.funnel is not None:
+            genes[:, self.fine.size:] = 0.0
         genes[:, 0] = heights
         return genes, ["best plane"] + [f"plane at sensor top {h:.2f} mm" for h in heights[1:]]
 

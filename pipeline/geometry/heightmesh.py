@@ -140,11 +140,31 @@ def cell_chord_errors(surface, x, y, cells, factor: int) -> np.ndarray:
     return err.reshape(len(cells), -1).max(axis=1)
 
 
+#: Where a clip plane creases the face inside a triangle, the chord error peaks on the
+#: crease, wherever the plane cuts the triangle, and the 7 points can miss it by a quarter
+#: of the tolerance (a zoo part's valley on the floor: 0.0508 mm between points that read
+#: under 0.04).  Such triangles are sampled on the barycentric lattice of this many steps
+#: per side instead (45 points).
+CREASE_STEPS = 8
+_BARY_CREASE = np.array([[i, j, CREASE_STEPS - i - j] for i in range(CREASE_STEPS + 1)
+                         for j in range(CREASE_STEPS + 1 - i)], dtype=np.float64) / CREASE_STEPS
+
+
 def triangle_chord_errors(surface, vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
-    """|clip(PL) - f| at 7 points per triangle, mm: (m,) per face."""
+    """|clip(PL) - f| at 7 points per triangle (45 where a clip plane may crease it), mm: (m,)."""
     tris = vertices[faces]
     pts = np.einsum("kc,mcd->mkd", _BARY, tris)
-    return np.abs(surface(pts[..., 0], pts[..., 1]) - surface.clip(pts[..., 2])).max(axis=1)
+    raw = surface.raw(pts[..., 0], pts[..., 1])
+    err = np.abs(surface.clip(raw) - surface.clip(pts[..., 2])).max(axis=1)
+    # creased: the spline reaches a clip plane at a sample point or a vertex
+    lo, hi = surface.z_lo, surface.z_hi
+    creased = (((raw <= lo) | (raw >= hi)).any(axis=1)
+               | ((tris[..., 2] <= lo) | (tris[..., 2] >= hi)).any(axis=1))
+    if creased.any():
+        dense = np.einsum("kc,mcd->mkd", _BARY_CREASE, tris[creased])
+        err[creased] = np.maximum(err[creased], np.abs(
+            surface(dense[..., 0], dense[..., 1]) - surface.clip(dense[..., 2])).max(axis=1))
+    return err
 
 
 def adaptive_triangulation(nx: int, ny: int, factors: np.ndarray) -> tuple[np.ndarray, np.ndarray, int]:

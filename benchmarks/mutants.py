@@ -324,7 +324,7 @@ MUTANTS = [
       "a triangle a clip plane creases is sampled at 7 points only: the crease's chord error falls between them"),
     M("portfolio-no-funnel", "pipeline/ga/portfolio.py",
       "FUNNEL_LEVELS = len(FUNNEL_CAPS) * len(FUNNEL_DEPTHS) * len(FUNNEL_SLOPES)\n", "FUNNEL_LEVELS = 0\n",
-      ("tests/test_funnel.py",), "isotropic light on a window sensor gets no funnel genes and no funnel scan"),
+      ("tests/test_funnel.py",), "diffuse light on a window sensor gets no funnel genes and no funnel scan"),
     M("portfolio-funnel-genes-ignored", "pipeline/ga/portfolio.py",
       "            z = z - self.funnel.dip(genes[:, chrom.size:chrom.size + FunnelGenes.size])\n",
       "            z = z - 0.0\n", ("tests/test_funnel.py",),

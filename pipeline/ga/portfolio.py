@@ -364,6 +364,12 @@ class Portfolio:
             floor = self.guide.floor(self.guide_bottom(genes, fine))[:, None, None]
         return self.limits.project(z, floor)
 
+    def on_grid(self, x: np.ndarray, y: np.ndarray) -> "Portfolio":
+        """This design's portfolio on another grid, for its `heights` there: the genes are
+        polynomial amplitudes (and a funnel's depth and slope), the same surface on any grid.
+        A fresh one, not this run's state."""
+        return Portfolio(self.design, x, y, np.random.default_rng(0))
+
     def _violation(self, z: np.ndarray, genes: np.ndarray, fine: bool) -> np.ndarray:
         bottom = self.guide_bottom(genes, fine)
         return self.limits.violation(z, None if bottom is None else self.guide.floor(bottom))

@@ -36,7 +36,7 @@ from pipeline.ga.fabrication import FabricationLimits
 from pipeline.ga.portfolio import Portfolio, Request
 from pipeline.ga.population import (focused_radii, focused_sections, plane_heights,
                                    sphere_radii, sphere_sections)
-from pipeline.ga.settings import grid_axes, grid_nodes
+from pipeline.ga.settings import grid_axes, grid_nodes, output_axes, output_refine
 from pipeline.surface_io import Heightfield, save_surface
 
 log = logging.getLogger(__name__)
@@ -394,7 +394,11 @@ def _finish(design, scene, opt, x, y, out_dir: Path) -> OptimizeResult:
 
     ga = design.ga
     genes, fitness = opt.result()
-    hf = Heightfield(x.copy(), y.copy(), opt.heights(genes).reshape(y.size, x.size))
+    # the result on its output grid (finer than the optimiser's for a directed beam on a wall
+    # sensor: `output_axes`), the same surface between the optimiser's nodes
+    xo, yo = output_axes(design) if output_refine(design) > 1 else (x, y)
+    decoder = opt if xo is x else opt.on_grid(xo, yo)
+    hf = Heightfield(xo.copy(), yo.copy(), decoder.heights(genes).reshape(yo.size, xo.size))
     seed = retrace_seed(ga.seed)
     init_genes, init_fitness = opt.initial()
     init_z = opt.heights(init_genes).reshape(y.size, x.size)
@@ -413,11 +417,13 @@ def _finish(design, scene, opt, x, y, out_dir: Path) -> OptimizeResult:
     # the initial best's own guide makes the pairs less alike)
     plane_z, plane_height = best_plane(design, scene, x, y, plane_scan_seed(ga.seed))
     batches = FINAL_BATCHES if ga.retrace_photons % FINAL_BATCHES == 0 and ga.retrace_photons >= 2 * FINAL_BATCHES else 1
-    pop = trace_population(scene, x, y, np.stack([hf.z, plane_z]), ga.retrace_photons, seed, batches)
+    # (each traced apart: the result's grid may not be theirs; the same photon ids, so paired)
+    result = trace_population(scene, hf.x, hf.y, hf.z[None], ga.retrace_photons, seed, batches)
     first = trace_population(init_scene, x, y, init_z[None], ga.retrace_photons, seed, batches)
-    per_batch = np.concatenate([pop.detected_by_batch[:1], first.detected_by_batch,
-                                pop.detected_by_batch[1:]]) / (ga.retrace_photons / batches)
-    limits = FabricationLimits.from_design(design, x, y)
+    best = trace_population(scene, x, y, plane_z[None], ga.retrace_photons, seed, batches)
+    per_batch = np.concatenate([result.detected_by_batch, first.detected_by_batch,
+                                best.detected_by_batch]) / (ga.retrace_photons / batches)
+    limits = FabricationLimits.from_design(design, hf.x, hf.y)
     level = float(np.median(hf.z))
     is_plane = bool(np.allclose(hf.z, limits.project(np.full_like(hf.z, level)), atol=1e-9))
     plane = _versus(per_batch[0], per_batch[2], ga.retrace_photons) | {"height": plane_height}
@@ -450,6 +456,7 @@ def _finish(design, scene, opt, x, y, out_dir: Path) -> OptimizeResult:
             "selection_fitness": fitness,
             "selection_photons": ga.photons,
             "grid": list(grid_nodes(design)),
+            "output_grid": [int(hf.x.size), int(hf.y.size)],
             "genes": int(np.asarray(genes).size),
             "surface": dataclasses.asdict(design.surface),
             "ga": dataclasses.asdict(design.ga),

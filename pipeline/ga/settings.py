@@ -28,6 +28,15 @@ GRID_NODES = 64
 #: (on a zoo design's 97 x 59 mm window one radial profile traces 0.918 on 64 x 64 nodes, and
 #: 0.959 / 0.971 / 0.980 on 128 / 256 / 512 per side: docs/optimizer.md, "A finer grid").
 DIRECTED_GRID_NODES = 128
+#: In that case the result is written on a grid this many times finer (each cell split in
+#: OUTPUT_REFINE x OUTPUT_REFINE; `output_axes`).  The portfolio's surface is a polynomial,
+#: defined between the nodes too, and the part `pipeline shape` exports is meshed to within
+#: 0.05 mm of the smooth surface through the nodes, not to the optimiser's facets: on the
+#: finer grid the surface the result claims is, to its facets, the part.  Measured on 37
+#: perfect-mirror designs (docs/optimizer.md, "The result on a finer grid"): higher by more
+#: than 0.1 % on 28, lower on 3 by at most 0.32 %, and every one >= 0.95 (the tall zoo box
+#: 0.9396 -> 0.9638); 4 x finer adds a little more, at 4 x the nodes (and shape time) of 2 x.
+OUTPUT_REFINE = 2
 
 
 def _grid_nodes_check(v) -> str | None:
@@ -39,7 +48,9 @@ class SurfaceSettings:
     nx: int = setting(0, _grid_nodes_check, "grid nodes along x (the optimiser's grid); 0: the "
                       f"default, {DIRECTED_GRID_NODES} nodes along the window's longer side and the "
                       f"shorter in proportion for a parallel beam on a wall sensor and the portfolio "
-                      f"optimiser (at least {GRID_NODES}), else {GRID_NODES}")
+                      f"optimiser (at least {GRID_NODES}; its result is then written on a grid "
+                      f"{OUTPUT_REFINE} times as fine, each cell split), else {GRID_NODES}; a set nx "
+                      f"or ny is the result's grid too")
     ny: int = setting(0, _grid_nodes_check, "grid nodes along y; 0: the default (as nx)")
     basis: str = setting("auto", one_of("auto", "fft", "legendre"),
                          "chromosome: legendre (tensor-product Legendre polynomials: non-periodic, "
@@ -97,9 +108,7 @@ def grid_nodes(design, surface: SurfaceSettings | None = None) -> tuple[int, int
     """
     s = design.surface if surface is None else surface
     nx, ny = GRID_NODES, GRID_NODES
-    optimizer = getattr(getattr(design, "ga", None), "optimizer", "portfolio")
-    on_wall = any(sensor.face != "window" for sensor in design.sensors)
-    if design.source.kind == "parallel" and on_wall and optimizer == "portfolio":
+    if _directed_on_wall(design):
         w, d = design.box.width, design.box.depth
         cells = (DIRECTED_GRID_NODES - 1) / max(w, d)     # per mm, square cells
         nx = max(GRID_NODES, round(cells * w) + 1)
@@ -111,6 +120,31 @@ def grid_axes(design) -> tuple[np.ndarray, np.ndarray]:
     """The optimiser's grid nodes ``(x (nx,), y (ny,))`` from wall to wall, mm (`grid_nodes`)."""
     nx, ny = grid_nodes(design)
     return np.linspace(0.0, design.box.width, nx), np.linspace(0.0, design.box.depth, ny)
+
+
+def _directed_on_wall(design) -> bool:
+    """A parallel beam, a wall sensor, the portfolio: the case whose facets decide the light."""
+    optimizer = getattr(getattr(design, "ga", None), "optimizer", "portfolio")
+    on_wall = any(sensor.face != "window" for sensor in design.sensors)
+    return design.source.kind == "parallel" and on_wall and optimizer == "portfolio"
+
+
+def output_refine(design) -> int:
+    """How many times finer than the optimiser's grid its result is written (1: on it).
+
+    OUTPUT_REFINE for a parallel beam on a wall sensor under the portfolio on
+    its default grid (``[surface]`` nx and ny both 0); a grid the design sets is
+    the result's grid too.
+    """
+    s = design.surface
+    return OUTPUT_REFINE if _directed_on_wall(design) and s.nx == 0 and s.ny == 0 else 1
+
+
+def output_axes(design) -> tuple[np.ndarray, np.ndarray]:
+    """The grid the optimiser's result is written on: `grid_axes` with each cell split
+    `output_refine` times, so the optimiser's nodes are among its nodes."""
+    f = output_refine(design)
+    return tuple(np.linspace(0.0, axis[-1], f * (axis.size - 1) + 1) for axis in grid_axes(design))
 
 
 @dataclass(frozen=True)

@@ -574,7 +574,10 @@ def _censored_fit(hf: Heightfield, z: np.ndarray, z_lo: float, z_hi: float, floo
     def fit(lam: float, weight: np.ndarray):
         W = sp.diags(weight)
         A = (B.T @ W @ B + lam * P + ridge).tocsc()
-        coef = spsolve(A, B.T @ (weight * target)).reshape(ncx, ncy)
+        # A is symmetric (positive definite): a minimum-degree ordering on A + A^T fills
+        # SuperLU's factors far less than its default column ordering, which on a
+        # 255 x 255-node face took 9 s a solve against 3 s (the same solution to 1e-12 mm)
+        coef = spsolve(A, B.T @ (weight * target), permc_spec="MMD_AT_PLUS_A").reshape(ncx, ncy)
         return coef, B @ coef.ravel()
 
     def attempt(lam: float):

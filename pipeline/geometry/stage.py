@@ -46,6 +46,11 @@ TRACE_REFINE_MAX = 8
 #: floor-clipped test dome at the face's own refinement, 0.05 mm at 8).  Such a face is
 #: traced on the grid refined by this.
 TRACE_REFINE_CREASED = 8
+#: At most this many cells along a side of that refined grid (what 8 x makes of the 127 cells
+#: of the default grid of a parallel beam on a wall sensor): a result written on a finer
+#: grid (docs/optimizer.md, "The result on a finer grid") is refined less, to the same
+#: spacing, where 8 x its 254 cells took 4 million nodes and a minute more per part.
+TRACE_CELLS_MAX = 1016
 #: Rays cast up through the window to measure the meshed optical face.
 DEPARTURE_RAYS = 4000
 
@@ -108,7 +113,13 @@ class Part:
         k = int(self.face.factors.max())
         if self.creased:
             k = max(k, TRACE_REFINE_CREASED)
-        return int(min(k, TRACE_REFINE_MAX))
+        return int(min(k, TRACE_REFINE_MAX, self._refine_cap))
+
+    @property
+    def _refine_cap(self) -> int:
+        """The largest refinement that keeps TRACE_CELLS_MAX cells along the longer side."""
+        cells = max(len(self.input_grid[0]), len(self.input_grid[1])) - 1
+        return max(1, TRACE_CELLS_MAX // max(cells, 1))
 
     @functools.cached_property
     def creased(self) -> bool:
@@ -116,8 +127,9 @@ class Part:
         surf = self.smoothing.surface
         if getattr(surf, "spline", None) is None:
             return False
-        x = refine_axis(self.input_grid[0], TRACE_REFINE_CREASED)
-        y = refine_axis(self.input_grid[1], TRACE_REFINE_CREASED)
+        k = min(TRACE_REFINE_CREASED, self._refine_cap)
+        x = refine_axis(self.input_grid[0], k)
+        y = refine_axis(self.input_grid[1], k)
         X, Y = np.meshgrid(x, y)
         raw = surf.raw(X, Y)
         return bool(np.any(raw < surf.z_lo - 1e-6) or np.any(raw > surf.z_hi + 1e-6))

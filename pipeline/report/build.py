@@ -120,12 +120,14 @@ def build_report(design, run_dir, settings: ReportSettings | None = None) -> Pat
                              "re-trace's fresh photons")
         if initial is None:
             notes.append("initial.npz missing: no before/after figure")
-        elif initial.z.shape == hf.z.shape:
+        elif np.isclose(initial.x[-1], hf.x[-1]) and np.isclose(initial.y[-1], hf.y[-1]):
+            # each map on its own grid: a directed beam's result is written finer than its
+            # initial best, which stays on the optimiser's grid
             figures.before_after(initial, hf, folder / "before-after.png")
             made["before-after"] = "before-after.png"
             stats["initial"] = initial_note
         else:
-            notes.append("initial best is on another grid than surface.npz: no before/after figure")
+            notes.append("initial best spans another window than surface.npz: no before/after figure")
 
         n_rep = s.repeat_photons or design.ga.photons
         eff = np.array([trace_heightfield(scene, hf, n_rep, s.seed + i).efficiency

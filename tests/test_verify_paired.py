@@ -19,7 +19,7 @@ import helpers_verify as hv
 from pipeline.design import load_design
 from pipeline.geometry.stage import build_part, shape
 from pipeline.surface_io import Heightfield
-from pipeline.verify.claims import z_score
+from pipeline.verify.claims import pooled_z, z_score
 from pipeline.verify.paired import part_face, traced_nodes
 from pipeline.verify.stage import verify
 
@@ -41,6 +41,24 @@ def _two_sample_z(doc, folder) -> float:
     """What the old rule computed: the part against geometry.json's smoothed face, two samples."""
     claim = json.loads((folder / "geometry.json").read_text())["efficiency"]["smoothed"]
     return z_score(doc["efficiency"], doc["stderr"], claim["efficiency"], claim["stderr"])
+
+
+def _pooled_z(doc, folder) -> float:
+    """The rule now, where the photons cannot be paired: two binomial traces, pooled."""
+    claim = json.loads((folder / "geometry.json").read_text())["efficiency"]["smoothed"]
+    return pooled_z(doc["efficiency"], doc["photons"], claim["efficiency"], claim["photons"])
+
+
+def test_two_unpaired_traces_near_an_efficiency_of_1_are_compared_in_their_pooled_error():
+    # a Geant4 trace of arapuca-parallel's part (2,000 photons, 4 lost) against the kernel's
+    # 20,000 on its face (0.99455): each one's own error, near 1, puts them 3.06 apart, where
+    # 20,000 Geant4 photons read 0.995; pooled and continuity-corrected, 1.89
+    assert z_score(0.998, (0.998 * 0.002 / 2000) ** 0.5, 0.99455, (0.99455 * 0.00545 / 20000) ** 0.5) > 3
+    assert abs(pooled_z(0.998, 2000, 0.99455, 20000) - 1.89) < 0.01
+    # none lost of 40,000 against 1 of 4,000 (exact conditional p = 0.09): not a disagreement
+    assert abs(pooled_z(1.0, 40000, 0.99975, 4000) - 1.42) < 0.01
+    assert pooled_z(0.985, 2000, 0.99455, 20000) < -3        # 30 lost where 11 are expected
+    assert pooled_z(0.5, 4000, 0.5, 100) == 0.0
 
 
 def _vouch(folder, stl) -> None:
@@ -109,5 +127,5 @@ def test_a_step_part_falls_back_to_the_two_sample_rule_and_says_why(tmp_path):
     doc = verify(design, tmp_path / "reflector.step", photons=PHOTONS, write=False)
     agree = doc["checks"]["engines_agree"]
     assert agree["paired"] is False and "reflector.step" in agree["pairing"]
-    assert agree["value"] == _two_sample_z(doc, tmp_path)
+    assert agree["value"] == _pooled_z(doc, tmp_path)
     assert agree["status"] == "pass"

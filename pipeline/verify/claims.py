@@ -83,6 +83,31 @@ def find_claims(folder: Path, claim_file: Path | None = None) -> dict:
     return {"optimiser": optimiser, "smoothed": smoothed, "geometry": geometry}
 
 
+def pooled_z(a: float, na: int, b: float, nb: int) -> float:
+    """(a - b) in standard errors of two independent binomial efficiencies: pooled under
+    "they are equal", ``sqrt(p (1 - p) (1/na + 1/nb))`` with p the pooled efficiency, and
+    with Yates' continuity correction (``|a - b|`` less half a photon of each trace).
+
+    Each estimate's own error (``sqrt(a (1 - a) / na)``) shrinks to nothing as it nears 0
+    or 1, and so does the pooled one when a few photons are all the two traces lose: a
+    Geant4 trace of 2,000 photons that lost 4 (0.998) stood 3.06 of their own errors from
+    a 20,000-photon kernel trace of 0.99455, where 20,000 Geant4 photons read 0.995 (0.6);
+    pooled and corrected it is 1.89.  A part that lost none of 40,000 photons against a
+    face that lost 1 of 4,000 is 1.42 (uncorrected, 3.16; its exact conditional p-value,
+    the one lost photon falling in the smaller trace, is 0.09).
+    """
+    if na <= 0 or nb <= 0:
+        return 0.0 if a == b else math.copysign(math.inf, a - b)
+    p = (a * na + b * nb) / (na + nb)
+    sigma = math.sqrt(max(p * (1.0 - p), 0.0) * (1.0 / na + 1.0 / nb))
+    excess = max(abs(a - b) - 0.5 * (1.0 / na + 1.0 / nb), 0.0)
+    if excess == 0.0:
+        return 0.0
+    if sigma == 0:
+        return math.copysign(math.inf, a - b)
+    return math.copysign(excess / sigma, a - b)
+
+
 def z_score(a: float, sa: float, b: float, sb: float) -> float:
     """(a - b) in combined standard errors; 0 when both errors are 0 and a == b."""
     sigma = math.hypot(sa, sb)

@@ -6,7 +6,7 @@ import dataclasses
 import math
 
 from pipeline import verdict as rule
-from pipeline.verify.claims import z_score
+from pipeline.verify.claims import pooled_z, z_score
 
 #: Every check verify makes, in the order verify.json lists them (`--skip` takes these names).
 CHECKS = ("efficiency", "engines_agree", "watertight", "volume", "one_body", "genus", "min_wall",
@@ -65,11 +65,16 @@ def efficiency_checks(result, claims: dict, settings, pair: dict | None = None) 
         out["engines_agree"] = {"value": None, "limit": tol, "pass": None, "unit": "standard errors",
                                 "rule": "", "skipped": "geometry.json has no smoothed-face efficiency"}
     else:
-        z = z_score(eff, err, s["efficiency"], s["stderr"])
+        # two independent binomial traces: their difference in the pooled standard error
+        # (each one's own error vanishes near an efficiency of 1)
+        if s.get("photons") and result.photons:
+            z = pooled_z(eff, int(result.photons), s["efficiency"], int(s["photons"]))
+        else:
+            z = z_score(eff, err, s["efficiency"], s["stderr"])
         out["engines_agree"] = {
             "value": z, "limit": tol, "pass": bool(abs(z) <= tol), "unit": "standard errors",
-            "rule": f"|{result.engine} engine on the part - kernel on its optical face| in combined "
-                    "standard errors <= limit",
+            "rule": f"|{result.engine} engine on the part - kernel on its optical face| in pooled "
+                    "binomial standard errors <= limit",
             "paired": False, "claim": s}
         if pair is not None and "reason" in pair:
             out["engines_agree"]["pairing"] = pair["reason"]

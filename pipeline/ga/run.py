@@ -396,8 +396,11 @@ def _finish(design, scene, opt, x, y, out_dir: Path) -> OptimizeResult:
     genes, fitness = opt.result()
     # the result on its output grid (finer than the optimiser's for a directed beam on a wall
     # sensor: `output_axes`), the same surface between the optimiser's nodes
-    xo, yo = output_axes(design) if output_refine(design) > 1 else (x, y)
-    decoder = opt if xo is x else opt.on_grid(xo, yo)
+    if output_refine(design) > 1:
+        xo, yo = output_axes(design)
+        decoder = opt.on_grid(xo, yo)
+    else:
+        xo, yo, decoder = x, y, opt
     hf = Heightfield(xo.copy(), yo.copy(), decoder.heights(genes).reshape(yo.size, xo.size))
     seed = retrace_seed(ga.seed)
     init_genes, init_fitness = opt.initial()

@@ -788,3 +788,19 @@ def test_a_resonance_keeps_its_light_with_its_face_fitted_to_half_a_micrometre()
     face = trace_heightfield(scene, part.smoothed_heightfield, photons=20000, seed=5).efficiency
     assert surface > 0.97
     assert abs(face - surface) < 0.004     # 5 um: 0.9628 against 0.9804
+
+
+def test_a_finer_input_grid_is_traced_at_the_same_spacing_not_eight_times_finer():
+    """The face handed to the kernel keeps at most TRACE_CELLS_MAX cells a side: 8 x the
+    127 cells of a directed beam's optimiser grid; its 255-node output grid is refined 4 x."""
+    from types import SimpleNamespace
+
+    from pipeline.geometry.stage import TRACE_CELLS_MAX, TRACE_REFINE_CREASED, Part
+
+    def cap(nx, ny):
+        grid = (np.linspace(0.0, 100.0, nx), np.linspace(0.0, 80.0, ny))
+        return Part._refine_cap.fget(SimpleNamespace(input_grid=grid))
+
+    assert cap(64, 64) >= TRACE_REFINE_CREASED and cap(128, 103) == TRACE_REFINE_CREASED   # as before
+    assert cap(255, 205) == 4 and 254 * cap(255, 205) <= TRACE_CELLS_MAX
+    assert cap(2000, 3) == 1

@@ -20,6 +20,12 @@ cut (the 60th of 200) on the same photons, paired batch by batch (the
 spread of the batch differences over the first 10 batches, as a
 sequential test would estimate it): `decided_out` counts those more than 3
 paired standard errors below it, whose remaining photons a race would save.
+
+And where the walk's time goes: per segment, the blocks and cells the
+search steps through and the cells whose heights the ray's z-range overlaps
+(each then tested against both its triangles), counted by the kernel's
+counting copy (`benchmarks/kernel_floor.py`) on the first 40 individuals
+and 40 planes, one core.
 """
 
 from __future__ import annotations
@@ -36,6 +42,7 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "benchmarks"))       # kernel_floor's counting copy of the kernel
 
 
 def main() -> int:
@@ -80,11 +87,43 @@ def main() -> int:
                "segments_per_photon": round(res.segments / n, 1),
                "ns_per_segment_per_core": round(best / res.segments * 1e9 * args.threads, 1),
                "projected_1000_generations_min": round(1000 * best / 60, 1)}
+        row.update(visits(scene, problem, z[:40], photons))
         summary[name] = row
         print(f"{name}: " + ", ".join(f"{k} {v}" for k, v in row.items()))
     summary["race"] = race(scene, problem, zs)
     print(json.dumps(summary, indent=2))
     return 0
+
+
+def _counting_tests(src: str) -> str:
+    """kernel_floor's counting copy, with a third counter: cells tested against their triangles."""
+    import kernel_floor
+
+    return kernel_floor.counting(src).replace(
+        "                                base = 2 * (j * nx1 + i)\n",
+        "                                base = 2 * (j * nx1 + i)\n"
+        "                                cnt[2] += 1\n")
+
+
+def visits(scene, problem, zs: np.ndarray, photons: int) -> dict:
+    """Blocks, cells and cells tested per segment, summed over the surfaces `zs`."""
+    import kernel_floor
+    import pipeline.trace.kernel as K
+    from pipeline.surface_io import Heightfield
+
+    counting = kernel_floor.variant(_counting_tests)
+    key = np.uint64(K.stream_key(5))
+    counts, segments = np.zeros(3, np.int64), 0
+    for z in zs:
+        outcome, reflections, seg = kernel_floor._arrays(photons)
+        cnt = np.zeros(3, np.int64)
+        counting(scene.params, *K.prepare(Heightfield(problem.x, problem.y, z)), key, 0, photons,
+                 outcome, reflections, seg, np.empty((0, 3)), cnt)
+        counts += cnt
+        segments += int(seg.sum())
+    blocks, cells, tested = counts / segments
+    return {"blocks_per_segment": round(blocks, 2), "cells_per_segment": round(cells, 2),
+            "cells_tested_per_segment": round(tested, 2)}
 
 
 def race(scene, problem, zs: np.ndarray, survival: float = 0.3) -> list[dict]:

@@ -557,7 +557,7 @@ def _censored_fit(hf: Heightfield, z: np.ndarray, z_lo: float, z_hi: float, floo
     None if even the least penalty misses (the caller then smooths).
     """
     import scipy.sparse as sp
-    from scipy.sparse.linalg import spsolve
+    from scipy.sparse.linalg import splu
 
     ax = _axis_smoother(np.asarray(hf.x, np.float64))
     ay = _axis_smoother(np.asarray(hf.y, np.float64))
@@ -574,10 +574,15 @@ def _censored_fit(hf: Heightfield, z: np.ndarray, z_lo: float, z_hi: float, floo
     def fit(lam: float, weight: np.ndarray):
         W = sp.diags(weight)
         A = (B.T @ W @ B + lam * P + ridge).tocsc()
-        # A is symmetric (positive definite): a minimum-degree ordering on A + A^T fills
-        # SuperLU's factors far less than its default column ordering, which on a
-        # 255 x 255-node face took 9 s a solve against 3 s (the same solution to 1e-12 mm)
-        coef = spsolve(A, B.T @ (weight * target), permc_spec="MMD_AT_PLUS_A").reshape(ncx, ncy)
+        # A is symmetric positive definite (the ridge keeps it definite where no node
+        # weighs), so SuperLU runs in its symmetric mode: a minimum-degree ordering on
+        # A + A^T, pivots on the diagonal, no row search.  On a 255 x 255-node face
+        # (66,049 unknowns) 4.5 s a solve against 18 s for the same ordering with partial
+        # pivoting and more for SuperLU's default one; residuals alike (6e-14), the
+        # coefficients within 2e-7 mm of each other (docs/geometry.md)
+        lu = splu(A, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
+                  options=dict(SymmetricMode=True))
+        coef = lu.solve(B.T @ (weight * target)).reshape(ncx, ncy)
         return coef, B @ coef.ravel()
 
     def attempt(lam: float):

@@ -577,9 +577,9 @@ def _censored_fit(hf: Heightfield, z: np.ndarray, z_lo: float, z_hi: float, floo
         # A is symmetric positive definite (the ridge keeps it definite where no node
         # weighs), so SuperLU runs in its symmetric mode: a minimum-degree ordering on
         # A + A^T, pivots on the diagonal, no row search.  On a 255 x 255-node face
-        # (66,049 unknowns) 4.5 s a solve against 18 s for the same ordering with partial
-        # pivoting and more for SuperLU's default one; residuals alike (6e-14), the
-        # coefficients within 2e-7 mm of each other (docs/geometry.md)
+        # (66,049 unknowns) 4.5-5.0 s a solve against 18-24 s for the same ordering with
+        # partial pivoting; residuals alike (6e-14), the coefficients within 2e-7 mm of
+        # each other (benchmarks/censored_fit_solve.py, docs/geometry.md)
         lu = splu(A, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
                   options=dict(SymmetricMode=True))
         coef = lu.solve(B.T @ (weight * target)).reshape(ncx, ncy)

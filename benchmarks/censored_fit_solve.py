@@ -6,9 +6,9 @@
 The censored fit (`pipeline.geometry.smoothing._censored_fit`) factors one
 sparse symmetric positive definite system per try.  This runs the stage's
 smoothing (`smooth_for_part`) on the surface once, keeps the first system
-it factors, and times on it, best of `--repeats`: what the stage does
-(`splu` in SuperLU's symmetric mode: diagonal pivots, a minimum-degree
-ordering of A + A^T) against `spsolve` with the same ordering and partial
+it solves, and times on it, best of `--repeats`: what the stage does
+(`smoothing.solve_spd`: SuperLU's symmetric mode, diagonal pivots, a
+minimum-degree ordering of A + A^T) against `spsolve` with the same ordering and partial
 pivoting (what it did before), with both residuals and how far apart the
 two solutions are (spline coefficients, mm).  Then the whole smoothing's seconds and factorisations.
 Without `--surface` the design is optimised first (`pipeline optimize`
@@ -50,6 +50,7 @@ def main() -> int:
 
     import scipy.sparse.linalg as sla
 
+    import pipeline.geometry.smoothing as smoothing
     from pipeline.design import load_design
     from pipeline.geometry.stage import smooth_for_part
     from pipeline.surface_io import load_surface
@@ -64,43 +65,34 @@ def main() -> int:
         box = design.box
         hf = load_surface(surface, box.width, box.depth, box.height)
 
-        systems = []          # (A, b) of the first factorisation, then None for each other
-        real_splu = sla.splu
+        first, solves = [], [0]
+        stage_solve = smoothing.solve_spd
 
-        class Recording:
-            def __init__(self, lu, keep):
-                self.lu, self.keep = lu, keep
+        def recording_solve(A, b):
+            if not first:
+                first.append((A.copy(), b.copy()))
+            solves[0] += 1
+            return stage_solve(A, b)
 
-            def solve(self, b):
-                if self.keep:
-                    systems[0] = (systems[0], b.copy())
-                return self.lu.solve(b)
-
-        def recording_splu(A, *a, **kw):
-            keep = not systems
-            systems.append(A.copy() if keep else None)
-            return Recording(real_splu(A, *a, **kw), keep)
-
-        # the censored fit imports splu when it runs, so it finds this one
-        sla.splu = recording_splu
+        # the censored fit looks solve_spd up in its module at each call
+        smoothing.solve_spd = recording_solve
         try:
-            seconds, _ = best_of(1, lambda: smooth_for_part(design, hf))
+            t = time.perf_counter()
+            smooth_for_part(design, hf)
+            seconds = time.perf_counter() - t
         finally:
-            sla.splu = real_splu
-    if not systems:
+            smoothing.solve_spd = stage_solve
+    if not first:
         print(f"{design.name}: its face has no plateau, so no censored fit ran ({seconds:.1f} s)")
         return 0
-    A, b = systems[0]
-    A = A.tocsc()
-    t_sym, x_sym = best_of(args.repeats, lambda: real_splu(
-        A, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
-        options=dict(SymmetricMode=True)).solve(b))
+    A, b = first[0]
+    t_sym, x_sym = best_of(args.repeats, lambda: stage_solve(A, b))
     t_piv, x_piv = best_of(args.repeats, lambda: sla.spsolve(A, b, permc_spec="MMD_AT_PLUS_A"))
     print(f"{design.name}: {A.shape[0]} unknowns, {A.nnz} non-zeros")
     print(f"symmetric mode (the stage's)  {t_sym:6.2f} s  residual {np.abs(A @ x_sym - b).max():.1e}")
     print(f"partial pivoting (before)     {t_piv:6.2f} s  residual {np.abs(A @ x_piv - b).max():.1e}")
     print(f"ratio {t_piv / t_sym:.1f}x; the two solutions within {np.abs(x_sym - x_piv).max():.1e} mm")
-    print(f"the stage's whole smoothing: {seconds:.1f} s, {len(systems)} factorisations")
+    print(f"the stage's whole smoothing: {seconds:.1f} s, {solves[0]} factorisations")
     return 0
 
 

@@ -13,7 +13,7 @@ from pipeline.design import design_from_dict
 from pipeline.errors import CheckFailed, DesignError
 from pipeline.geometry.features import hole_polygon_area
 from pipeline.geometry.smoothing import (EXACT_FIT_MM, EXACT_FIT_TIGHT_MM, sensor_floors,
-                                         smooth_heightfield)
+                                         smooth_heightfield, solve_spd)
 from pipeline.geometry.stage import build_part, shape
 from pipeline.surface_io import Heightfield
 
@@ -804,3 +804,32 @@ def test_a_finer_input_grid_is_traced_at_the_same_spacing_not_eight_times_finer(
     assert cap(64, 64) >= TRACE_REFINE_CREASED and cap(128, 103) == TRACE_REFINE_CREASED   # as before
     assert cap(255, 205) == 4 and 254 * cap(255, 205) <= TRACE_CELLS_MAX
     assert cap(2000, 3) == 1
+
+
+def test_the_exact_fits_symmetric_solve_matches_a_pivoting_solve_on_a_spline_system():
+    """solve_spd (SuperLU without row pivoting) on the censored fit's kind of system.
+
+    A = B^T W B + lam P + ridge for a bicubic spline on a 40 x 30 grid with
+    a third of the nodes unweighted (a plateau): symmetric positive definite,
+    so diagonal pivots must give partial pivoting's solution.
+    """
+    import scipy.sparse as sp
+    from scipy.sparse.linalg import spsolve
+
+    rng = np.random.default_rng(3)
+    def second_difference(n):
+        return sp.diags([np.ones(n - 2), -2 * np.ones(n - 2), np.ones(n - 2)], [0, 1, 2], shape=(n - 2, n))
+    def basis(n, m):     # each node a local blend of four neighbouring coefficients
+        rows = np.repeat(np.arange(n), 4)
+        cols = np.clip(np.floor(np.linspace(0, m - 4, n))[:, None] + np.arange(4), 0, m - 1).ravel()
+        return sp.csr_matrix((np.tile([1, 4, 4, 1], n) / 10.0, (rows, cols)), shape=(n, m))
+    Bx, By = basis(40, 20), basis(30, 16)
+    B = sp.kron(Bx, By, format="csr")
+    P = sp.kron(second_difference(20).T @ second_difference(20), sp.identity(16)) \
+        + sp.kron(sp.identity(20), second_difference(16).T @ second_difference(16))
+    weight = (rng.random(B.shape[0]) > 1 / 3).astype(float)
+    A = (B.T @ sp.diags(weight) @ B + 1e-3 * P + 1e-10 * sp.identity(B.shape[1])).tocsc()
+    b = B.T @ (weight * rng.normal(10.0, 2.0, B.shape[0]))
+    x = solve_spd(A, b)
+    assert np.abs(A @ x - b).max() < 1e-9 * np.abs(b).max()
+    assert np.abs(x - spsolve(A, b)).max() < 1e-6

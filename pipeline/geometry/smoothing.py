@@ -542,6 +542,22 @@ def _exact_fit(hf: Heightfield, z: np.ndarray, z_lo: float, z_hi: float, floors:
     return (surf, res) if within(res) else None
 
 
+def solve_spd(A, b: np.ndarray) -> np.ndarray:
+    """x with A x = b, for a sparse symmetric positive definite `A` (csc).
+
+    SuperLU in its symmetric mode: a minimum-degree ordering on A + A^T,
+    pivots on the diagonal, no row search.  On a 255 x 255-node face
+    (66,049 unknowns) 4.5-5.0 s a solve against 18-24 s for the same
+    ordering with partial pivoting; residuals alike (6e-14), the
+    coefficients within 2e-7 mm of each other
+    (benchmarks/censored_fit_solve.py, docs/geometry.md).
+    """
+    from scipy.sparse.linalg import splu
+
+    return splu(A, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
+                options=dict(SymmetricMode=True)).solve(b)
+
+
 def _censored_fit(hf: Heightfield, z: np.ndarray, z_lo: float, z_hi: float, floors: tuple,
                   top: np.ndarray, bottom: np.ndarray, target: np.ndarray,
                   fit_mm: float = EXACT_FIT_MM):
@@ -557,7 +573,6 @@ def _censored_fit(hf: Heightfield, z: np.ndarray, z_lo: float, z_hi: float, floo
     None if even the least penalty misses (the caller then smooths).
     """
     import scipy.sparse as sp
-    from scipy.sparse.linalg import splu
 
     ax = _axis_smoother(np.asarray(hf.x, np.float64))
     ay = _axis_smoother(np.asarray(hf.y, np.float64))
@@ -573,16 +588,8 @@ def _censored_fit(hf: Heightfield, z: np.ndarray, z_lo: float, z_hi: float, floo
 
     def fit(lam: float, weight: np.ndarray):
         W = sp.diags(weight)
-        A = (B.T @ W @ B + lam * P + ridge).tocsc()
-        # A is symmetric positive definite (the ridge keeps it definite where no node
-        # weighs), so SuperLU runs in its symmetric mode: a minimum-degree ordering on
-        # A + A^T, pivots on the diagonal, no row search.  On a 255 x 255-node face
-        # (66,049 unknowns) 4.5-5.0 s a solve against 18-24 s for the same ordering with
-        # partial pivoting; residuals alike (6e-14), the coefficients within 2e-7 mm of
-        # each other (benchmarks/censored_fit_solve.py, docs/geometry.md)
-        lu = splu(A, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
-                  options=dict(SymmetricMode=True))
-        coef = lu.solve(B.T @ (weight * target)).reshape(ncx, ncy)
+        A = (B.T @ W @ B + lam * P + ridge).tocsc()   # the ridge keeps A definite where no node weighs
+        coef = solve_spd(A, B.T @ (weight * target)).reshape(ncx, ncy)
         return coef, B @ coef.ravel()
 
     def attempt(lam: float):

@@ -202,11 +202,9 @@ def test_the_radial_runs_start_from_the_best_scan_cells_on_distinct_ridges():
     assert opt.phase == "search" and opt.log[-1]["starts"] == pytest.approx([0.9, 0.7, 0.5])
 
 
-def test_the_radial_scan_lands_on_a_narrow_resonance_and_the_result_keeps_it(tmp_path):
-    # a stand-in resonance: light only within 0.1 mm RMS of one profile (one of the scan's
-    # cells, rising from the top edge before it falls: far from a straight fall), nothing anywhere
-    # else, so no run from one start sees a slope; the scan lands on it, and the result is
-    # that profile
+def _resonance_cell():
+    """CELL with 4,000 evaluations on a 16 x 16 grid, its Portfolio, and a stand-in resonance:
+    light only within 0.1 mm RMS of one radial scan cell, nothing anywhere else."""
     design = design_from_dict(CELL, "cell")
     design = design.replace(ga=dataclasses.replace(design.ga, evaluations=4000))
     x, y = _grid(design, 16, 16)
@@ -217,7 +215,15 @@ def test_the_radial_scan_lands_on_a_narrow_resonance_and_the_result_keeps_it(tmp
     def tell(o, req):
         msd = np.mean((req.heights - target) ** 2, axis=(1, 2))
         o.tell(np.repeat((0.9 * np.maximum(1.0 - msd / 0.01, 0.0))[:, None], design.ga.batches, axis=1))
+    return design, opt, target, tell
 
+
+def test_the_radial_scan_lands_on_a_narrow_resonance_and_the_result_keeps_it(tmp_path):
+    # a stand-in resonance: light only within 0.1 mm RMS of one profile (one of the scan's
+    # cells, rising from the top edge before it falls: far from a straight fall), nothing anywhere
+    # else, so no run from one start sees a slope; the scan lands on it, and the result is
+    # that profile
+    design, opt, target, tell = _resonance_cell()
     while not opt.stop():
         tell(opt, opt.ask())
     scan = next(e for e in opt.log if e["phase"] == "radial scan")
@@ -225,6 +231,25 @@ def test_the_radial_scan_lands_on_a_narrow_resonance_and_the_result_keeps_it(tmp
     genes, fitness = opt.result()
     assert fitness > 0.85
     assert np.sqrt(np.mean((opt.heights(genes)[0] - target) ** 2)) < 0.05
+
+
+def test_coarse_runs_far_below_a_directed_beams_leader_end_and_the_refine_takes_their_budget():
+    # the radial scan finds the resonance (0.9); every coarse run from a screened quadric sees
+    # no light at all: each ends after DOMINATED_GENERATIONS generations, the search ends
+    # after DOMINATED_RUNS of them, and the refine gets what the search phase would have spent
+    # (without the rule: the coarse runs fill the search share, about 0.15 of the budget
+    # more, and the refine keeps about a quarter of the budget)
+    from pipeline.ga.portfolio import DOMINATED_GENERATIONS, DOMINATED_RUNS
+
+    design, opt, _, tell = _resonance_cell()
+    while not opt.stop():
+        tell(opt, opt.ask())
+    search = [e for e in opt.log if e["phase"] == "search"]
+    coarse = [e for e in search if not e["run"].startswith("radial")]
+    assert [e["ended"] for e in coarse] == ["dominated"] * DOMINATED_RUNS
+    assert all(e["evaluations"] <= 2 * DOMINATED_GENERATIONS * 12 for e in coarse)
+    refine = sum(e["evaluations"] for e in opt.log if e["phase"] == "refine")
+    assert refine > 0.4 * (4000 - 200), refine
 
 
 def test_the_radial_scan_and_runs_come_first_and_keep_to_their_share(tmp_path):

@@ -131,6 +131,18 @@ END_STEP = 0.0005
 STALL_GENERATIONS = 10
 #: The most of the search budget one coarse run may spend.
 RUN_SHARE = 0.2
+#: Directed light: a coarse run whose best after DOMINATED_GENERATIONS generations is below
+#: DOMINATED_FRACTION of the best found so far ends ("dominated"), and after DOMINATED_RUNS
+#: such runs in a row the search ends: the refine takes the search budget they leave.  A
+#: directed beam's surfaces differ by factors, not percents: on seed 11's tall box four
+#: coarse runs (three from screened paraboloids, one wide) took 1,782 evaluations to reach
+#: 0.21-0.40 beside a radial run's 0.94; ended so, two took 180, and the refine, given the
+#: rest, took the result from 0.9455 to 0.9621 (docs/optimizer.md, "Dominated coarse
+#: runs").  Diffuse light's surfaces lie within percents of each other and every run of it
+#: starts from the best: the rule is for directed light only.
+DOMINATED_FRACTION = 0.5
+DOMINATED_GENERATIONS = STALL_GENERATIONS
+DOMINATED_RUNS = 2
 #: A directed beam and a wall sensor: the share of the budget (after the screen) the
 #: radial scan and runs take, before the coarse runs (0: no radial scan or runs).  The
 #: refine runs give up RADIAL_FROM_REFINE of it, the coarse runs the rest: the refine
@@ -805,6 +817,9 @@ class Portfolio:
             meta["photons"] = min(_photons(2 * meta["photons"], self.batches), self.max_photons)
         converged = self._run_step(fine) < END_STEP * self.height
         stalled = meta["stall"] >= STALL_GENERATIONS
+        dominated = (self.phase == "search" and not self.diffuse and meta["kind"] == "full"
+                     and self.evaluations - meta["start_evaluations"] >= DOMINATED_GENERATIONS * es.popsize
+                     and 0.0 < self.best_fitness and meta["best"] < DOMINATED_FRACTION * self.best_fitness)
         if not fine and self.evaluations - meta["start_evaluations"] > RUN_SHARE * (
                 self._phase_end(SEARCH_SHARE) - len(self.screen_fitness)):
             stalled = True      # one run may not take the whole search: other starts wait
@@ -814,10 +829,21 @@ class Portfolio:
         if meta["kind"] == "radial" and self.evaluations + es.popsize > meta["radial_end"]:
             stalled = True      # its share is spent: the next radial run or the coarse runs get the rest
         out_of_budget = self.evaluations + es.popsize > end
-        if converged or stalled or out_of_budget:
-            self._end_run(fine, "converged" if converged else "stalled" if stalled else "budget")
-            if out_of_budget or (self.phase == "refine" and self.refine_runs >= REFINE_RUNS):
+        if converged or stalled or out_of_budget or dominated:
+            self._end_run(fine, "converged" if converged else "stalled" if stalled
+                          else "budget" if out_of_budget else "dominated")
+            if (out_of_budget or (self.phase == "refine" and self.refine_runs >= REFINE_RUNS)
+                    or self._dominated_in_a_row() >= DOMINATED_RUNS):
                 self._next_phase()
+
+    def _dominated_in_a_row(self) -> int:
+        """How many of the last search runs in a row ended dominated (from the log: no state of its own)."""
+        n = 0
+        for entry in reversed(self.log):
+            if entry.get("phase") != "search" or entry.get("ended") != "dominated":
+                break
+            n += 1
+        return n
 
     def _run_step(self, fine: bool) -> float:
         """The running CMA-ES's step as the RMS height change it makes, mm (the guide gene aside)."""

@@ -234,11 +234,11 @@ def test_the_radial_scan_lands_on_a_narrow_resonance_and_the_result_keeps_it(tmp
 
 
 def test_coarse_runs_far_below_a_directed_beams_leader_end_and_the_refine_takes_their_budget():
-    # the radial scan finds the resonance (0.9); every coarse run from a screened quadric sees
-    # no light at all: each ends after DOMINATED_GENERATIONS generations, the search ends
-    # after DOMINATED_RUNS of them, and the refine gets what the search phase would have spent
-    # (without the rule: the coarse runs fill the search share, about 0.15 of the budget
-    # more, and the refine keeps about a quarter of the budget)
+    # the radial scan finds the resonance (0.9); the coarse runs after the radial ones (wide
+    # runs from the best, population 18) see no light at all: each ends after
+    # DOMINATED_GENERATIONS generations, the search ends after DOMINATED_RUNS of them, and the
+    # refine gets what the search phase would have spent (without the rule the coarse runs
+    # fill the search phase, to 0.67 of the budget, and the refine keeps a quarter of it)
     from pipeline.ga.portfolio import DOMINATED_GENERATIONS, DOMINATED_RUNS
 
     design, opt, _, tell = _resonance_cell()
@@ -247,7 +247,7 @@ def test_coarse_runs_far_below_a_directed_beams_leader_end_and_the_refine_takes_
     search = [e for e in opt.log if e["phase"] == "search"]
     coarse = [e for e in search if not e["run"].startswith("radial")]
     assert [e["ended"] for e in coarse] == ["dominated"] * DOMINATED_RUNS
-    assert all(e["evaluations"] <= 2 * DOMINATED_GENERATIONS * 12 for e in coarse)
+    assert all(e["evaluations"] == DOMINATED_GENERATIONS * 18 for e in coarse)
     refine = sum(e["evaluations"] for e in opt.log if e["phase"] == "refine")
     assert refine > 0.4 * (4000 - 200), refine
 

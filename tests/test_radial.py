@@ -203,8 +203,8 @@ def test_the_radial_runs_start_from_the_best_scan_cells_on_distinct_ridges():
 
 
 def _resonance_cell():
-    """CELL with 4,000 evaluations on a 16 x 16 grid, its Portfolio, and a stand-in resonance:
-    light only within 0.1 mm RMS of one radial scan cell, nothing anywhere else."""
+    """(Portfolio, target heights, tell) of CELL with 4,000 evaluations on a 16 x 16 grid and a
+    stand-in resonance: light only within 0.1 mm RMS of one radial scan cell, nothing elsewhere."""
     design = design_from_dict(CELL, "cell")
     design = design.replace(ga=dataclasses.replace(design.ga, evaluations=4000))
     x, y = _grid(design, 16, 16)
@@ -215,7 +215,7 @@ def _resonance_cell():
     def tell(o, req):
         msd = np.mean((req.heights - target) ** 2, axis=(1, 2))
         o.tell(np.repeat((0.9 * np.maximum(1.0 - msd / 0.01, 0.0))[:, None], design.ga.batches, axis=1))
-    return design, opt, target, tell
+    return opt, target, tell
 
 
 def test_the_radial_scan_lands_on_a_narrow_resonance_and_the_result_keeps_it(tmp_path):
@@ -223,7 +223,7 @@ def test_the_radial_scan_lands_on_a_narrow_resonance_and_the_result_keeps_it(tmp
     # cells, rising from the top edge before it falls: far from a straight fall), nothing anywhere
     # else, so no run from one start sees a slope; the scan lands on it, and the result is
     # that profile
-    design, opt, target, tell = _resonance_cell()
+    opt, target, tell = _resonance_cell()
     while not opt.stop():
         tell(opt, opt.ask())
     scan = next(e for e in opt.log if e["phase"] == "radial scan")
@@ -241,7 +241,7 @@ def test_coarse_runs_far_below_a_directed_beams_leader_end_and_the_refine_takes_
     # fill the search phase, to 0.67 of the budget, and the refine keeps a quarter of it)
     from pipeline.ga.portfolio import DOMINATED_GENERATIONS, DOMINATED_RUNS
 
-    design, opt, _, tell = _resonance_cell()
+    opt, _, tell = _resonance_cell()
     while not opt.stop():
         tell(opt, opt.ask())
     search = [e for e in opt.log if e["phase"] == "search"]

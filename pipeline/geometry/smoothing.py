@@ -547,9 +547,9 @@ def solve_spd(A, b: np.ndarray) -> np.ndarray:
 
     SuperLU in its symmetric mode: a minimum-degree ordering on A + A^T,
     pivots on the diagonal, no row search.  On a 255 x 255-node face
-    (66,049 unknowns) 4.5-5.0 s a solve against 18-24 s for the same
-    ordering with partial pivoting; residuals alike (6e-14), the
-    coefficients within 2e-7 mm of each other
+    (66,049 unknowns, a 2-core AMD EPYC) 4.99 s a solve against 23.65 s for
+    the same ordering with partial pivoting; residuals alike (6e-14), the
+    coefficients within 1.5e-7 mm of each other
     (benchmarks/censored_fit_solve.py, docs/geometry.md).
     """
     from scipy.sparse.linalg import splu

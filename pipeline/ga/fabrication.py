@@ -33,6 +33,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit, prange
 
 from pipeline.ga.sensors import design_sensors
 from pipeline.geometry.limits import max_curvature, max_slope
@@ -63,12 +64,77 @@ def blend_width(a: np.ndarray, b: np.ndarray, x: np.ndarray, y: np.ndarray, radi
 
     The cubic blend of two surfaces meeting with a slope jump s over a width w
     curves by about s^2 / w: so w = radius * s^2 (at most BLEND_MM), 0 where
-    they meet at the same slope.
+    they meet at the same slope.  `FabricationLimits.project` computes this,
+    and `soft_max` with it, in one loop (`_blend_skirt`); this is the definition.
     """
     gax, gay = np.gradient(a, x, y, axis=(-1, -2))
     gbx, gby = np.gradient(b, x, y, axis=(-1, -2))
     jump2 = (gax - gbx) ** 2 + (gay - gby) ** 2
     return np.minimum(max(radius, 1.0) * jump2, BLEND_MM)
+
+
+def _gradient_weights(nodes: np.ndarray) -> tuple:
+    """np.gradient's weights along one axis (edge order 1), for `_blend_skirt`:
+    (uniform, 2 * spacing, a, b, c, first spacing, last spacing).
+
+    Exactly the quantities numpy forms, so the loop reproduces its gradient to
+    the bit: a uniform axis (every spacing equal) takes the central
+    difference over ``2 * spacing``, another the weights a, b, c of
+    ``a f[i-1] + b f[i] + c f[i+1]``.
+    """
+    h = np.diff(np.asarray(nodes, dtype=np.float64))
+    h1, h2 = h[:-1], h[1:]
+    uniform = bool((h == h[0]).all())
+    a = -h2 / (h1 * (h1 + h2))
+    b = (h2 - h1) / (h1 * h2)
+    c = h1 / (h2 * (h1 + h2))
+    return uniform, 2.0 * h[0], a, b, c, h[0], h[-1]
+
+
+@njit(cache=True, parallel=True)
+def _blend_skirt(z, skirt, gsx, gsy, ux, twox, ax, bx, cx, x0, xn, uy, twoy, ay, by, cy, y0, yn,
+                 scale, blend_mm):
+    """`soft_max(z, skirt, blend_width(z, skirt, x, y, radius))` of a (P, ny, nx) stack.
+
+    The optimiser projects every candidate (a population per step): as numpy
+    expressions this took about a fifteenth of a wall-sensor design's default run
+    (`python benchmarks/optimize_profile.py`, docs/benchmarks.md).  One pass
+    per node, each operation numpy's (no fastmath): the same heights to the
+    bit (tests/test_prepare_loops.py).
+    `gsx`, `gsy`: the skirt's np.gradient; `scale`: max(radius, 1).
+    """
+    n, ny, nx = z.shape
+    out = np.empty_like(z)
+    for r in prange(n * ny):
+        p = r // ny
+        j = r - p * ny
+        for i in range(nx):
+            if i == 0:
+                gx = (z[p, j, 1] - z[p, j, 0]) / x0
+            elif i == nx - 1:
+                gx = (z[p, j, i] - z[p, j, i - 1]) / xn
+            elif ux:
+                gx = (z[p, j, i + 1] - z[p, j, i - 1]) / twox
+            else:
+                gx = ax[i - 1] * z[p, j, i - 1] + bx[i - 1] * z[p, j, i] + cx[i - 1] * z[p, j, i + 1]
+            if j == 0:
+                gy = (z[p, 1, i] - z[p, 0, i]) / y0
+            elif j == ny - 1:
+                gy = (z[p, j, i] - z[p, j - 1, i]) / yn
+            elif uy:
+                gy = (z[p, j + 1, i] - z[p, j - 1, i]) / twoy
+            else:
+                gy = ay[j - 1] * z[p, j - 1, i] + by[j - 1] * z[p, j, i] + cy[j - 1] * z[p, j + 1, i]
+            ex = gx - gsx[j, i]
+            ey = gy - gsy[j, i]
+            width = min(scale * (ex * ex + ey * ey), blend_mm)
+            a = z[p, j, i]
+            b = skirt[j, i]
+            h = max(width - abs(a - b), 0.0) / width if width > 0 else 0.0
+            # away from the skirt h is 0 and so is the cubic: the power (most of the
+            # cost) only where it adds something; max(a, b) + 0.0 is max(a, b)
+            out[p, j, i] = max(a, b) + h ** 3.0 * width / 6.0 if h > 0.0 else max(a, b)
+    return out
 
 
 def soft_plus(t: np.ndarray, width: float) -> np.ndarray:
@@ -132,8 +198,15 @@ class FabricationLimits:
         design's: a candidate that moves the light guide has its own.
         """
         z = np.asarray(z, dtype=np.float64)
-        for skirt in self.skirts:
-            z = soft_max(z, skirt, blend_width(z, skirt, self.x, self.y, self.min_radius))
+        if len(self.skirts):
+            shape = z.shape
+            z = np.ascontiguousarray(z.reshape((-1,) + shape[-2:]))
+            wx, wy = _gradient_weights(self.x), _gradient_weights(self.y)
+            scale = max(self.min_radius, 1.0)
+            for skirt in self.skirts:
+                gsx, gsy = np.gradient(skirt, self.x, self.y, axis=(-1, -2))
+                z = _blend_skirt(z, skirt, gsx, gsy, *wx, *wy, scale, BLEND_MM)
+            z = z.reshape(shape)
         return np.clip(z, self.floor if floor is None else floor, self.height)
 
     def violation(self, z: np.ndarray, floor=None) -> np.ndarray:

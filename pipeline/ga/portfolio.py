@@ -942,12 +942,12 @@ class Portfolio:
         if self.phase == "final":
             # the planes are last; the best of them is the incumbent, and the leader of the
             # others is the best of that many challengers: Bonferroni
-            from scipy.stats import norm
+            from scipy.special import ndtri  # norm.isf(q) is -ndtri(q); scipy.stats costs 2 s to import
 
             n_planes = sum(lab.startswith(("best plane", "plane at")) for lab in self.cand_labels)
             first = len(self.cand_genes) - n_planes
             plane = self._incumbent_plane(first)
-            z = float(norm.isf(PLANE_ALPHA / max(len(self.cand_genes) - 1, 1)))
+            z = float(-ndtri(PLANE_ALPHA / max(len(self.cand_genes) - 1, 1)))
             lead = self.race.leader_over(plane, z)
             leader = self.race.leader()
             if lead == plane != leader and self.race.rounds < RACE_ROUNDS + FINAL_DUEL_ROUNDS:

@@ -1,12 +1,15 @@
 """The heightfield as the kernel reads it: planes, cell and block bounds, lookups.
 
-Pure numpy preparation done once per surface, before tracing; the numba
-bounce loop in `pipeline.trace.kernel` only indexes these arrays.
+Preparation done once per surface, before tracing; the numba bounce loop in
+`pipeline.trace.kernel` only indexes these arrays.  The planes and block
+bounds are numba loops too: the optimiser prepares every candidate it
+traces, and as numpy expressions that took a seventh of a run.
 """
 
 from __future__ import annotations
 
 import numpy as np
+from numba import njit, prange
 
 from pipeline.surface_io import Heightfield
 
@@ -28,27 +31,61 @@ def heightfield_planes(x: np.ndarray, y: np.ndarray, z: np.ndarray):
         downward normal (a, b, -1).
     cell_min, cell_max : (..., ny-1, nx-1) float64
     """
-    x = np.asarray(x, dtype=np.float64)
-    y = np.asarray(y, dtype=np.float64)
+    x = np.ascontiguousarray(x, dtype=np.float64)
+    y = np.ascontiguousarray(y, dtype=np.float64)
     z = np.asarray(z, dtype=np.float64)
-    z00 = z[..., :-1, :-1]
-    z10 = z[..., :-1, 1:]   # x + 1
-    z01 = z[..., 1:, :-1]   # y + 1
-    z11 = z[..., 1:, 1:]
-    hx = np.diff(x)[None, :]
-    hy = np.diff(y)[:, None]
-    xi = x[:-1][None, :]
-    yj = y[:-1][:, None]
-    planes = np.empty(z00.shape + (2, 4))
-    for k, (a, b) in enumerate((((z10 - z00) / hx, (z11 - z10) / hy),
-                                ((z11 - z01) / hx, (z01 - z00) / hy))):
-        planes[..., k, 0] = a
-        planes[..., k, 1] = b
-        planes[..., k, 2] = z00 - a * xi - b * yj
-        planes[..., k, 3] = 1.0 / np.sqrt(a * a + b * b + 1.0)
-    corners = np.stack([z00, z10, z01, z11])
-    return (np.ascontiguousarray(planes), np.ascontiguousarray(corners.min(axis=0)),
-            np.ascontiguousarray(corners.max(axis=0)))
+    lead, (ny, nx) = z.shape[:-2], z.shape[-2:]
+    flat = np.ascontiguousarray(z.reshape((-1, ny, nx)))
+    n = flat.shape[0]
+    planes = np.empty((n, ny - 1, nx - 1, 2, 4))
+    cmin = np.empty((n, ny - 1, nx - 1))
+    cmax = np.empty((n, ny - 1, nx - 1))
+    if n and ny > 1 and nx > 1:
+        _fill_planes(x, y, flat, planes, cmin, cmax)
+    cells = (ny - 1, nx - 1)
+    return (planes.reshape(lead + cells + (2, 4)), cmin.reshape(lead + cells),
+            cmax.reshape(lead + cells))
+
+
+@njit(cache=True, parallel=True)
+def _fill_planes(x, y, z, planes, cmin, cmax):
+    """`heightfield_planes` of a (P, ny, nx) stack, row by row on every core.
+
+    The optimiser prepares every candidate it traces: as numpy expressions,
+    with their temporaries, this took about a seventh of a wall-sensor
+    design's default run (`python benchmarks/optimize_profile.py`,
+    docs/benchmarks.md).  The arithmetic is numpy's, operation for operation
+    (no fastmath), so the planes are the same to the bit
+    (tests/test_prepare_loops.py).
+    """
+    n, ny, nx = z.shape
+    rows = ny - 1
+    for r in prange(n * rows):
+        p = r // rows
+        j = r - p * rows
+        hy = y[j + 1] - y[j]
+        yj = y[j]
+        for i in range(nx - 1):
+            hx = x[i + 1] - x[i]
+            xi = x[i]
+            z00 = z[p, j, i]
+            z10 = z[p, j, i + 1]   # x + 1
+            z01 = z[p, j + 1, i]   # y + 1
+            z11 = z[p, j + 1, i + 1]
+            a = (z10 - z00) / hx
+            b = (z11 - z10) / hy
+            planes[p, j, i, 0, 0] = a
+            planes[p, j, i, 0, 1] = b
+            planes[p, j, i, 0, 2] = z00 - a * xi - b * yj
+            planes[p, j, i, 0, 3] = 1.0 / np.sqrt(a * a + b * b + 1.0)
+            a = (z11 - z01) / hx
+            b = (z01 - z00) / hy
+            planes[p, j, i, 1, 0] = a
+            planes[p, j, i, 1, 1] = b
+            planes[p, j, i, 1, 2] = z00 - a * xi - b * yj
+            planes[p, j, i, 1, 3] = 1.0 / np.sqrt(a * a + b * b + 1.0)
+            cmin[p, j, i] = min(min(z00, z10), min(z01, z11))
+            cmax[p, j, i] = max(max(z00, z10), max(z01, z11))
 
 
 #: Cells per side of the coarse blocks the search skips over.
@@ -66,11 +103,30 @@ def block_bounds(cell_min: np.ndarray, cell_max: np.ndarray):
     -------
     block_min, block_max : (..., nby, nbx) with nbx = ceil((nx-1) / BLOCK_CELLS)
     """
-    starts_y = np.arange(0, cell_min.shape[-2], BLOCK_CELLS)
-    starts_x = np.arange(0, cell_min.shape[-1], BLOCK_CELLS)
-    bmin = np.minimum.reduceat(np.minimum.reduceat(cell_min, starts_y, axis=-2), starts_x, axis=-1)
-    bmax = np.maximum.reduceat(np.maximum.reduceat(cell_max, starts_y, axis=-2), starts_x, axis=-1)
-    return np.ascontiguousarray(bmin), np.ascontiguousarray(bmax)
+    cell_min = np.asarray(cell_min, dtype=np.float64)
+    lead, (cy, cx) = cell_min.shape[:-2], cell_min.shape[-2:]
+    nby, nbx = -(-cy // BLOCK_CELLS), -(-cx // BLOCK_CELLS)
+    lo = np.ascontiguousarray(cell_min.reshape((-1, cy, cx)))
+    hi = np.ascontiguousarray(np.asarray(cell_max, dtype=np.float64).reshape((-1, cy, cx)))
+    bmin = np.empty((lo.shape[0], nby, nbx))
+    bmax = np.empty((lo.shape[0], nby, nbx))
+    _fill_blocks(lo, hi, bmin, bmax)
+    return bmin.reshape(lead + (nby, nbx)), bmax.reshape(lead + (nby, nbx))
+
+
+@njit(cache=True)
+def _fill_blocks(cmin, cmax, bmin, bmax):
+    """`block_bounds` of a (P, cy, cx) stack: one pass over the cells."""
+    n, cy, cx = cmin.shape
+    bmin[:] = np.inf
+    bmax[:] = -np.inf
+    for p in range(n):
+        for j in range(cy):
+            bj = j // BLOCK_CELLS
+            for i in range(cx):
+                bi = i // BLOCK_CELLS
+                bmin[p, bj, bi] = min(bmin[p, bj, bi], cmin[p, j, i])
+                bmax[p, bj, bi] = max(bmax[p, bj, bi], cmax[p, j, i])
 
 
 def block_widths(nodes: np.ndarray) -> np.ndarray:

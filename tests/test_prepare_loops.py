@@ -14,7 +14,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from pipeline.ga.fabrication import BLEND_MM, FabricationLimits, blend_width, soft_max
+from pipeline.ga.fabrication import FabricationLimits, blend_width, soft_max
 from pipeline.geometry.limits import max_curvature, max_slope
 from pipeline.trace.grid import BLOCK_CELLS, block_bounds, heightfield_planes
 
@@ -150,4 +150,4 @@ def test_the_skirt_blend_is_numpys_soft_max_to_the_bit(uniform):
             assert np.array_equal(limits.project(z[0]), want[0])
             # somewhere the blend is at work (not the plain maximum)
             assert (np.abs(got - np.clip(np.maximum(np.maximum(z, skirts[0]), skirts[1]), 1.0, 14.0))
-                    > 1e-6).any() or BLEND_MM == 0
+                    > 1e-6).any()

@@ -340,7 +340,7 @@ MUTANTS = [
       "DOMINATED_FRACTION = 0.5\n", "DOMINATED_FRACTION = 0.0\n", ("tests/test_radial.py",),
       "a directed beam's coarse runs far below the leader run on to the end of the search share"),
     M("prepare-planes-wrong-diagonal", "pipeline/trace/grid.py",
-      "            b = (z11 - z10) / hy\n", "            b = (z01 - z00) / hy\n",
+      "_set_plane(cell[0], (z10 - z00) / hx, (z11 - z10) / hy,", "_set_plane(cell[0], (z10 - z00) / hx, (z01 - z00) / hy,",
       ("tests/test_prepare_loops.py",),
       "the numba planes give triangle 0 the y-slope of triangle 1 (the wrong half of the cell)"),
     M("prepare-curvature-without-slope", "pipeline/geometry/limits.py",

@@ -72,20 +72,20 @@ def _fill_planes(x, y, z, planes, cmin, cmax):
             z10 = z[p, j, i + 1]   # x + 1
             z01 = z[p, j + 1, i]   # y + 1
             z11 = z[p, j + 1, i + 1]
-            a = (z10 - z00) / hx
-            b = (z11 - z10) / hy
-            planes[p, j, i, 0, 0] = a
-            planes[p, j, i, 0, 1] = b
-            planes[p, j, i, 0, 2] = z00 - a * xi - b * yj
-            planes[p, j, i, 0, 3] = 1.0 / np.sqrt(a * a + b * b + 1.0)
-            a = (z11 - z01) / hx
-            b = (z01 - z00) / hy
-            planes[p, j, i, 1, 0] = a
-            planes[p, j, i, 1, 1] = b
-            planes[p, j, i, 1, 2] = z00 - a * xi - b * yj
-            planes[p, j, i, 1, 3] = 1.0 / np.sqrt(a * a + b * b + 1.0)
+            cell = planes[p, j, i]
+            _set_plane(cell[0], (z10 - z00) / hx, (z11 - z10) / hy, z00, xi, yj)
+            _set_plane(cell[1], (z11 - z01) / hx, (z01 - z00) / hy, z00, xi, yj)
             cmin[p, j, i] = min(min(z00, z10), min(z01, z11))
             cmax[p, j, i] = max(max(z00, z10), max(z01, z11))
+
+
+@njit(cache=True, inline="always")
+def _set_plane(out, a, b, z00, xi, yj):
+    """(a, b, c, 1 / sqrt(a^2 + b^2 + 1)) of the plane of slopes a, b through (xi, yj, z00)."""
+    out[0] = a
+    out[1] = b
+    out[2] = z00 - a * xi - b * yj
+    out[3] = 1.0 / np.sqrt(a * a + b * b + 1.0)
 
 
 #: Cells per side of the coarse blocks the search skips over.

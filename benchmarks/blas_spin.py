@@ -69,7 +69,10 @@ def main() -> int:
     if args.inner:
         print(json.dumps(measure(args.rounds, args.photons)))
         return 0
-    base = {k: v for k, v in os.environ.items() if k not in ("OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")}
+    sys.path.insert(0, str(ROOT))
+    from pipeline.blas_threads import BLAS_THREAD_VARIABLES
+
+    base = {k: v for k, v in os.environ.items() if k not in BLAS_THREAD_VARIABLES}
     settings = {"pipeline (one BLAS thread)": {},
                 f"OPENBLAS_NUM_THREADS={os.cpu_count()}": {"OPENBLAS_NUM_THREADS": str(os.cpu_count())}}
     summary = {}

@@ -23,8 +23,13 @@ print(json.dumps([lib["num_threads"] for lib in threadpool_info() if lib["user_a
 """
 
 
+#: What else sets OpenBLAS's threads when nothing of ours does (a CI may set OMP_NUM_THREADS).
+OTHER_THREAD_VARIABLES = ("GOTO_NUM_THREADS", "OMP_NUM_THREADS")
+
+
 def blas_threads(imports: str, **env: str) -> list[int]:
-    clean = {k: v for k, v in os.environ.items() if k not in BLAS_THREAD_VARIABLES}
+    dropped = BLAS_THREAD_VARIABLES + OTHER_THREAD_VARIABLES
+    clean = {k: v for k, v in os.environ.items() if k not in dropped}
     code = PROBE.format(imports="import json\n" + imports)
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True,
                          env={**clean, **env})

@@ -9,7 +9,10 @@ Stages are plain functions over plain data (see DESIGN.md): the design file
 __version__ = "0.1.0"
 
 # Before anything imports numpy: one BLAS thread, so that OpenBLAS's spinning
-# workers leave the cores to the tracer (pipeline/blas_threads.py says what it cost).
-from pipeline.blas_threads import limit_blas_threads  # noqa: E402
+# workers leave the cores to the tracer, and one BLAS kernel on every x86-64 CPU
+# with AVX2, so that a seed gives the same surface on any of them
+# (pipeline/blas_threads.py says what each cost).
+from pipeline.blas_threads import limit_blas_threads, pin_blas_kernels  # noqa: E402
 
 limit_blas_threads()
+pin_blas_kernels()

@@ -13,11 +13,24 @@ enough for more threads to pay: `pipeline shape`, the heaviest linear algebra
 
 A user's own `OPENBLAS_NUM_THREADS` or `MKL_NUM_THREADS` wins: then nothing is
 changed.
+
+One kernel, too (`pin_blas_kernels`): OpenBLAS picks its kernels by the CPU
+when it loads, and a CPU with AVX-512 gets others than one with AVX2 (MKL
+chooses its code path by the CPU too).  Their products, norms and eigenvectors differ in the last bits, and
+the optimiser's decoded heights and CMA-ES's samples with them: forced onto
+the AVX-512 kernels (`OPENBLAS_CORETYPE=SkylakeX`), NumPy's products,
+eigenvectors and least squares of the optimiser's sizes changed bits on this
+machine.  So on every x86-64 CPU with AVX2 and FMA the pipeline asks for
+OpenBLAS's Haswell kernels (its own choice on AVX2 CPUs) and MKL's AVX2 code
+path; with `pipeline.libm` for the elementary functions the optimiser then
+ends on the same surface, bit for bit, on either kind of CPU
+(docs/testing.md).  A user's own `OPENBLAS_CORETYPE` or `MKL_CBWR` wins.
 """
 
 from __future__ import annotations
 
 import os
+import platform
 import sys
 
 #: The environment variables that set a BLAS library's threads when it loads.
@@ -41,3 +54,36 @@ def limit_blas_threads() -> bool:
 
         threadpool_limits(limits=1, user_api="blas")
     return True
+
+
+#: What asks OpenBLAS and MKL, when they load, for their kernels of an AVX2 CPU.
+BLAS_KERNEL_VARIABLES = {"OPENBLAS_CORETYPE": "Haswell", "MKL_CBWR": "AVX2"}
+
+
+def pin_blas_kernels() -> bool:
+    """Ask every BLAS library loaded from now on for its AVX2 kernels.
+
+    Only on an x86-64 CPU with AVX2 and FMA (read from /proc/cpuinfo; elsewhere
+    nothing is changed), and a variable the user set is left as it is.  A
+    library already loaded keeps the kernels it chose: True only when numpy's
+    BLAS was not loaded yet, so the pin holds for it.
+    """
+    if not _cpu_has_avx2_fma():
+        return False
+    for name, value in BLAS_KERNEL_VARIABLES.items():
+        os.environ.setdefault(name, value)
+    return "numpy" not in sys.modules
+
+
+def _cpu_has_avx2_fma() -> bool:
+    if platform.machine().lower() not in ("x86_64", "amd64"):
+        return False
+    try:
+        with open("/proc/cpuinfo", encoding="ascii", errors="replace") as f:
+            for line in f:
+                if line.startswith("flags"):
+                    flags = set(line.split(":", 1)[1].split())
+                    return {"avx2", "fma"} <= flags
+    except OSError:
+        pass
+    return False

@@ -13,7 +13,11 @@ for bit without replaying the run.  pycma stays in the project as the
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
+
+from pipeline import libm
 
 
 class CMASearch:
@@ -37,9 +41,10 @@ class CMASearch:
         n = self.mean.size
         self.n = n
         self.sigma = float(sigma)
-        self.popsize = int(popsize or 4 + int(3 * np.log(n)))
+        self.popsize = int(popsize or 4 + int(3 * math.log(n)))
         mu = self.popsize // 2
-        w = np.log(mu + 0.5) - np.log(np.arange(1, mu + 1))
+        # libm: NumPy's own log on an AVX-512 CPU differs in the last bit (pipeline/libm.py)
+        w = math.log(mu + 0.5) - libm.log(np.arange(1, mu + 1))
         self.weights = w / w.sum()
         self.mueff = 1.0 / np.sum(self.weights**2)
         self.cs = (self.mueff + 2) / (n + self.mueff + 5)
@@ -89,7 +94,7 @@ class CMASearch:
         rank_mu = (y.T * self.weights) @ y
         self.C = ((1 - self.c1 - self.cmu + (1 - hsig) * self.c1 * self.cc * (2 - self.cc)) * self.C
                   + self.c1 * np.outer(self.pc, self.pc) + self.cmu * rank_mu)
-        self.sigma *= float(np.exp(min(1.0, (self.cs / self.ds) * (np.linalg.norm(self.ps) / self.chin - 1))))
+        self.sigma *= math.exp(float(min(1.0, (self.cs / self.ds) * (np.linalg.norm(self.ps) / self.chin - 1))))
         self._decompose()
 
     @property

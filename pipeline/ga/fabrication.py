@@ -30,11 +30,13 @@ All lengths in mm, box frame (DESIGN.md).
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
 from numba import njit, prange
 
+from pipeline import libm
 from pipeline.ga.sensors import design_sensors
 from pipeline.geometry.limits import max_curvature, max_slope
 
@@ -56,7 +58,7 @@ def soft_max(a: np.ndarray, b: np.ndarray, width) -> np.ndarray:
     width = np.asarray(width, dtype=np.float64)
     safe = np.where(width > 0, width, 1.0)
     h = np.where(width > 0, np.maximum(width - np.abs(a - b), 0.0) / safe, 0.0)
-    return np.maximum(a, b) + h**3 * width / 6.0
+    return np.maximum(a, b) + libm.power(h, 3.0) * width / 6.0   # libm: the same bits on any CPU
 
 
 def blend_width(a: np.ndarray, b: np.ndarray, x: np.ndarray, y: np.ndarray, radius: float) -> np.ndarray:
@@ -175,7 +177,7 @@ class FabricationLimits:
         x = np.asarray(x, dtype=np.float64)
         y = np.asarray(y, dtype=np.float64)
         g = design.geometry
-        slope = float(np.tan(np.radians(g.max_slope)))
+        slope = math.tan(math.radians(g.max_slope))
         skirts = sensor_skirts(design, x, y, g.sensor_clearance, slope)
         floor = design.surface.floor * design.box.height
         guide = getattr(design, "guide", None)

@@ -36,6 +36,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from pipeline import libm
 from pipeline.ga.sensors import design_sensors, sensor_point
 
 
@@ -81,7 +82,7 @@ def paraboloid_family(design, x: np.ndarray, y: np.ndarray, n_vertex: int, n_foc
     for k, sensor in enumerate(design_sensors(design)):
         sx, sy, along = _foot(box, sensor)
         reach = float(np.max(np.hypot(X - sx, Y - sy)))
-        focal = np.geomspace(0.25 * H, 10.0 * reach, n_focal)
+        focal = libm.geomspace(0.25 * H, 10.0 * reach, n_focal)
         if sensor.face == "window":
             z0s = np.linspace(0.25 * H, H, n_vertex)
             pairs = [(f, f) for f in focal]
@@ -98,7 +99,7 @@ def paraboloid_family(design, x: np.ndarray, y: np.ndarray, n_vertex: int, n_foc
         if sensor.face == "window":
             # focus on the sensor: from the shortest focal length that keeps the
             # farthest corner above the window (f = reach / 2) to the box top
-            for f in np.geomspace(min(0.5 * reach, H), H, 12):
+            for f in libm.geomspace(min(0.5 * reach, H), H, 12):
                 surfaces.append(f - (r2x + r2y) / (4 * f))
                 names.append(f"focused paraboloid s{k} f {f:.3g} mm")
     return Family(tuple(names), np.array(surfaces, dtype=np.float64).reshape(-1, *X.shape))
@@ -119,7 +120,7 @@ def wedge_family(design, x: np.ndarray, y: np.ndarray, n_tilt: int) -> Family:
             continue
         dist = {"x0": X, "x1": box.width - X, "y0": Y, "y1": box.depth - Y}[sensor.face]
         span = float(dist.max())
-        for drop in np.geomspace(0.05, 0.8, n_tilt) * H:
+        for drop in libm.geomspace(0.05, 0.8, n_tilt) * H:
             surfaces.append(H - drop * dist / span)
             names.append(f"wedge s{k} falling {drop:.3g} mm away")
             surfaces.append(H - drop * (1 - dist / span))

@@ -39,6 +39,8 @@ reads its light through the guide, not through a window sensor).
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from pipeline.ga.fabrication import BLEND_MM, soft_plus
@@ -84,7 +86,7 @@ class FunnelGenes:
         centres = window_centres(design)
         self.rho = np.min([np.hypot(X - cx, Y - cy) for cx, cy in centres], axis=0)   # (ny, nx)
         self.depth_max = float(design.box.height)
-        self.slope_max = float(np.tan(np.radians(design.geometry.max_slope)))
+        self.slope_max = math.tan(math.radians(design.geometry.max_slope))
         self.radius = float(design.geometry.min_radius)
 
     def clip(self, genes: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -9,13 +9,15 @@ from __future__ import annotations
 
 import numpy as np
 
+from pipeline import libm
+
 
 def per_gene_size(size: float, levels: np.ndarray, decay: float) -> np.ndarray:
     """Largest mutation per gene: ``size / (1 + level)^decay`` (decay 0: the paper's one size).
 
     ``levels`` ``(N,)`` is each gene's frequency level, ``max(|ky|, kx)``.
     """
-    return float(size) / (1.0 + np.asarray(levels, dtype=np.float64)) ** float(decay)
+    return float(size) / libm.power(1.0 + np.asarray(levels, dtype=np.float64), float(decay))
 
 
 def uniform_mutation(genes: np.ndarray, rate: float, size,

@@ -25,6 +25,8 @@ import itertools
 
 import numpy as np
 
+from pipeline import libm
+
 
 def detector_centre(design) -> np.ndarray:
     """The sensor's centre as a point in the box frame, ``(3,)`` mm."""
@@ -46,7 +48,7 @@ def sphere_radii(design, n: int) -> np.ndarray:
     hi = float(np.max(np.linalg.norm(corners - c, axis=1)))
     if n == 1:
         return np.array([np.sqrt(lo * hi)])
-    return np.geomspace(lo, max(hi, lo * 1.01), n)
+    return libm.geomspace(lo, max(hi, lo * 1.01), n)
 
 
 def focused_radii(design, n: int) -> np.ndarray:
@@ -65,7 +67,7 @@ def focused_radii(design, n: int) -> np.ndarray:
     lo = min(2.0 * 0.4 * rho, 0.8 * hi)
     if n == 1:
         return np.array([hi])
-    return np.geomspace(lo, hi * 1.5, n)
+    return libm.geomspace(lo, hi * 1.5, n)
 
 
 def plane_heights(design, floor: np.ndarray | float, n: int) -> np.ndarray:

@@ -59,10 +59,12 @@ bit-identical to an uninterrupted one.
 from __future__ import annotations
 
 import json
+import math
 from dataclasses import dataclass
 
 import numpy as np
 
+from pipeline import libm
 from pipeline.ga.algorithm import GenerationRecord
 from pipeline.ga.chromosome import LegendreChromosome
 from pipeline.ga.cma_search import CMASearch
@@ -594,7 +596,7 @@ class Portfolio:
             start = self._to_coarse(self.refine_start, self.middle)
             lift_base = self.refine_start - self._to_fine(start, self.middle)
             sigma = MIDDLE_STEP * H / surface_rms(self.middle)
-            pop = 2 * (4 + int(3 * np.log(self.middle.size)))
+            pop = 2 * (4 + int(3 * math.log(self.middle.size)))
             self.es = CMASearch(start, sigma, popsize=pop,
                                 scales=self._with_extras(np.ones(self.middle.size), sigma, GUIDE_STEPS[1],
                                                          MIDDLE_STEP))
@@ -612,7 +614,7 @@ class Portfolio:
         elif self.phase == "refine":
             start, step = self.refine_start, self.refine_step
             levels = self.fine.levels
-            scales = REFINE_ORDER_SHRINK ** np.maximum(levels - (COARSE_MODES - 1), 0)
+            scales = libm.power(REFINE_ORDER_SHRINK, np.maximum(levels - (COARSE_MODES - 1), 0))
             sigma = step * H / surface_rms(self.fine, scales)
             self.es = CMASearch(start, sigma, scales=self._with_extras(scales, sigma, GUIDE_STEPS[2], step))
             self.refine_runs += 1
@@ -631,7 +633,7 @@ class Portfolio:
             if wide:
                 start = self._to_coarse(self.best_genes)
                 k = self.runs if self.diffuse else self.runs // WIDE_EVERY     # wide runs so far
-                pop = 2 * (4 + int(3 * np.log(self.coarse.size))) * (1 + k // 2)
+                pop = 2 * (4 + int(3 * math.log(self.coarse.size))) * (1 + k // 2)
                 step = WIDE_STEP if k % 2 == 0 else WIDE_STEP / 3    # far, then nearer
                 sigma = step * H / self._coarse_rms
                 self.es = CMASearch(start, sigma, popsize=pop,

@@ -25,6 +25,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from pipeline import libm
+
 from pipeline.ga.sensors import design_sensors, sensor_point
 
 #: Highest power of rho in the profile: a cubic (the quadratic is the coarse search's
@@ -49,7 +51,7 @@ def radial_basis(design, sensor, x: np.ndarray, y: np.ndarray, degree: int = RAD
     fx, fy = foot_point(design.box, sensor)
     r = np.hypot(X - fx, Y - fy)
     rho = r / max(float(r.max()), 1e-12)
-    return np.stack([np.ones_like(rho)] + [-(rho ** k) for k in range(1, degree + 1)])
+    return np.stack([np.ones_like(rho)] + [-libm.power(rho, k) for k in range(1, degree + 1)])
 
 
 #: The scan's ranges of the quadratic and cubic terms, as fractions of the drop from the

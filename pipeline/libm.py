@@ -2,13 +2,14 @@
 
 NumPy chooses its loops for exp, log, tan, power and the like (and so for
 `geomspace`) when it loads, by the CPU: with AVX-512 it runs its own SIMD
-versions, without it the C library's.  The two differ in the last bit, and the optimiser amplifies one
-bit into another path: of the 32 designs of zoo seed 15, 12 ended on other
-surfaces on an AVX-512 machine than on an AVX2 one (docs/testing.md, "What is
-and is not bit-reproducible").  These loops are numba without fastmath, so
-they call the C library's `pow` and `log`, as `math` does and as NumPy does
-on a CPU without AVX-512: the optimiser's arithmetic, and so its result, is
-then the same on either.  Scalars go through `math` directly.
+versions, without it the C library's.  The two differ in the last bit, and
+the optimiser amplifies one bit into another path: of the 32 designs of zoo
+seed 15, 12 ended on other surfaces on an AVX-512 machine than on an AVX2
+one (docs/optimizer.md, "Seeds and reproducibility").  These loops are numba
+without fastmath, so they call the C library's `pow` and `log`, as `math`
+does and as NumPy does on a CPU without AVX-512: the optimiser's arithmetic,
+and so its result, is then the same on either.  Scalars go through `math`
+directly.
 """
 
 from __future__ import annotations

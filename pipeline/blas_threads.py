@@ -16,15 +16,16 @@ changed.
 
 One kernel, too (`pin_blas_kernels`): OpenBLAS picks its kernels by the CPU
 when it loads, and a CPU with AVX-512 gets others than one with AVX2 (MKL
-chooses its code path by the CPU too).  Their products, norms and eigenvectors differ in the last bits, and
-the optimiser's decoded heights and CMA-ES's samples with them: forced onto
-the AVX-512 kernels (`OPENBLAS_CORETYPE=SkylakeX`), NumPy's products,
-eigenvectors and least squares of the optimiser's sizes changed bits on this
-machine.  So on every x86-64 CPU with AVX2 and FMA the pipeline asks for
-OpenBLAS's Haswell kernels (its own choice on AVX2 CPUs) and MKL's AVX2 code
-path; with `pipeline.libm` for the elementary functions the optimiser then
-ends on the same surface, bit for bit, on either kind of CPU
-(docs/testing.md).  A user's own `OPENBLAS_CORETYPE` or `MKL_CBWR` wins.
+chooses its code path by the CPU too).  Their products, norms and
+eigenvectors differ in the last bits, and the optimiser's decoded heights
+and CMA-ES's samples with them: forced onto the AVX-512 kernels
+(`OPENBLAS_CORETYPE=SkylakeX`), NumPy's products, eigenvectors and least
+squares of the optimiser's sizes changed bits on an AMD EPYC (Zen 5).  So
+on every x86-64 CPU with AVX2 and FMA the pipeline asks for OpenBLAS's
+Haswell kernels (its own choice on AVX2 CPUs) and MKL's AVX2 code path; with
+`pipeline.libm` for the elementary functions the optimiser then ends on the
+same result on either kind of CPU (docs/optimizer.md, "Seeds and
+reproducibility").  A user's own `OPENBLAS_CORETYPE` or `MKL_CBWR` wins.
 """
 
 from __future__ import annotations

@@ -57,10 +57,13 @@ import sys
 import time
 from pathlib import Path
 
-import numpy as np
-
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
+
+# pipeline before numpy: ours runs in this process, and its BLAS kernel pin
+# holds only for a BLAS not yet loaded (pipeline/blas_threads.py)
+import pipeline  # noqa: E402,F401
+import numpy as np  # noqa: E402
 
 from pipeline.design import design_from_dict  # noqa: E402
 from pipeline.ga.settings import grid_axes, grid_nodes  # noqa: E402

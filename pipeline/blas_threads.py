@@ -26,6 +26,11 @@ Haswell kernels (its own choice on AVX2 CPUs) and MKL's AVX2 code path; with
 `pipeline.libm` for the elementary functions the optimiser then ends on the
 same result on either kind of CPU (docs/optimizer.md, "Seeds and
 reproducibility").  A user's own `OPENBLAS_CORETYPE` or `MKL_CBWR` wins.
+
+A program that imports numpy before `pipeline` has loaded OpenBLAS already,
+and a loaded OpenBLAS keeps its kernels (threadpoolctl can change its
+threads, not its kernels): when it took others than Haswell's and the user
+did not choose them, `pin_blas_kernels` says so once, as a RuntimeWarning.
 """
 
 from __future__ import annotations
@@ -33,6 +38,7 @@ from __future__ import annotations
 import os
 import platform
 import sys
+import warnings
 
 #: The environment variables that set a BLAS library's threads when it loads.
 BLAS_THREAD_VARIABLES = ("OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
@@ -67,13 +73,33 @@ def pin_blas_kernels() -> bool:
     Only on an x86-64 CPU with AVX2 and FMA (read from /proc/cpuinfo; elsewhere
     nothing is changed), and a variable the user set is left as it is.  A
     library already loaded keeps the kernels it chose: True only when numpy's
-    BLAS was not loaded yet, so the pin holds for it.
+    BLAS was not loaded yet, so the pin holds for it; else, unless the user set
+    `OPENBLAS_CORETYPE`, a RuntimeWarning names the kernels it took if they are
+    not the pin's.
     """
     if not _cpu_has_avx2_fma():
         return False
+    chosen = "OPENBLAS_CORETYPE" in os.environ
     for name, value in BLAS_KERNEL_VARIABLES.items():
         os.environ.setdefault(name, value)
-    return "numpy" not in sys.modules
+    if "numpy" not in sys.modules:
+        return True
+    if not chosen:
+        _warn_of_kernels_taken()
+    return False
+
+
+def _warn_of_kernels_taken() -> None:
+    """A RuntimeWarning when an OpenBLAS already loaded took other kernels than the pin's."""
+    from threadpoolctl import threadpool_info
+
+    pinned = BLAS_KERNEL_VARIABLES["OPENBLAS_CORETYPE"]
+    taken = sorted({str(lib.get("architecture")) for lib in threadpool_info()
+                    if lib.get("internal_api") == "openblas"} - {pinned})
+    if taken:
+        warnings.warn(f"numpy was imported before pipeline, and its OpenBLAS took its {', '.join(taken)} "
+                      f"kernels: a seed's results may differ in the last bits from another CPU's "
+                      f"(import pipeline first, or set OPENBLAS_CORETYPE={pinned})", RuntimeWarning, stacklevel=3)
 
 
 def _cpu_has_avx2_fma() -> bool:

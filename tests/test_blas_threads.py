@@ -92,3 +92,28 @@ def test_the_kernels_are_asked_for_by_name_for_every_library_and_child():
     code = "import json, os, pipeline\nprint(json.dumps({k: os.environ.get(k) for k in %r}))" % (dropped,)
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, env=clean)
     assert json.loads(out.stdout) == BLAS_KERNEL_VARIABLES
+
+
+def import_warnings(imports: str, **env: str) -> str:
+    """stderr of a fresh interpreter that runs `imports` with no BLAS variable of ours set."""
+    dropped = tuple(BLAS_KERNEL_VARIABLES)
+    clean = {k: v for k, v in os.environ.items() if k not in dropped}
+    out = subprocess.run([sys.executable, "-c", imports], capture_output=True, text=True, check=True,
+                         env={**clean, **env})
+    return out.stderr
+
+
+@avx2
+def test_numpy_imported_first_with_other_kernels_says_so():
+    taken = set(blas_kernels("import numpy"))
+    if taken == {BLAS_KERNEL_VARIABLES["OPENBLAS_CORETYPE"]}:
+        pytest.skip(f"OpenBLAS takes {taken} by itself on this CPU: nothing to warn of")
+    stderr = import_warnings("import numpy\nimport pipeline")
+    assert "RuntimeWarning" in stderr and "OPENBLAS_CORETYPE=Haswell" in stderr
+    assert all(kernel in stderr for kernel in taken)
+
+
+@avx2
+def test_no_warning_when_pinned_in_time_or_chosen_by_the_user():
+    assert "RuntimeWarning" not in import_warnings("import pipeline\nimport numpy")
+    assert "RuntimeWarning" not in import_warnings("import numpy\nimport pipeline", OPENBLAS_CORETYPE="Sandybridge")

@@ -397,6 +397,20 @@ def test_ga_clipped_surface_shapes(tmp_path):
     assert locs[:, 2].max() <= H + 1e-5 and locs[:, 2].min() >= hf.z.min() - 1e-5
 
 
+def test_the_face_is_meshed_to_four_fifths_of_its_chord_tolerance():
+    # The mesh's chord error is sampled at 7 points a triangle; the last fifth of the
+    # tolerance is for what the samples miss, which rays through the part then find
+    # (test_ga_clipped_surface_shapes, on CPUs whose rounding puts a ray there).
+    from pipeline.geometry.stage import mesh_face, smooth_for_part
+
+    hf = ga_clipped_surface()
+    design = small_design()
+    g = design.geometry
+    face = mesh_face(smooth_for_part(design, hf).surface, hf, g.mesh_tolerance, g.max_refine, "ga-like")
+    assert 1 < face.factors.max() < g.max_refine                   # refined, and not stopped by max_refine
+    assert face.chord_error <= 0.8 * g.mesh_tolerance
+
+
 def test_a_buildable_surface_is_fitted_through_its_nodes_not_smoothed():
     # a quintic-ish surface within the slope and curvature limits, clipped at the box top:
     # smoothing it to the default 0.1 mm RMS would move a resonance off its optimum
@@ -647,6 +661,53 @@ def test_a_zoo_part_with_floor_plateaus_exports_a_watertight_stl(tmp_path, surfa
     assert mesh.is_watertight and len(mesh.split(only_watertight=False)) == 1
 
 
+#: How far beyond its clip plane the fitted spline must pass at a plateau's rim so that
+#: the plane crosses it instead of touching it (a tangent left slivers in the booleans).
+#: Independent of the code's constant on purpose: the watertight test above only bites on
+#: a CPU whose rounding makes the slivers (not on the AMD EPYC Zen 5 of 2026-12-24).
+RIM_CROSSING_MM = 0.02
+
+
+@pytest.mark.parametrize("surface", sorted(ZOO_PARTS))
+def test_the_exact_fit_crosses_the_floor_at_every_plateau_rim(surface):
+    from pipeline.geometry.smoothing import plateau
+    from pipeline.geometry.stage import smooth_for_part
+
+    design, hf = _zoo_part(surface, ZOO_PARTS[surface], step=False)
+    sm = smooth_for_part(design, hf)
+    assert sm.exact
+    on = hf.z <= hf.z.min() + 1e-9
+    nb = np.zeros_like(on)
+    nb[1:, :] |= on[:-1, :]
+    nb[:-1, :] |= on[1:, :]
+    nb[:, 1:] |= on[:, :-1]
+    nb[:, :-1] |= on[:, 1:]
+    rim = on & nb & ~plateau(on)
+    assert rim.sum() > 10
+    X, Y = np.meshgrid(hf.x, hf.y)
+    below = hf.z.min() - sm.surface.spline.ev(X[rim], Y[rim])
+    assert below.min() > RIM_CROSSING_MM, f"the spline {below.min():.4f} mm below the floor at a rim"
+
+
+@pytest.mark.parametrize("surface", sorted(ZOO_PARTS))
+def test_no_meshed_node_of_the_face_lies_on_a_clip_plane(surface):
+    # a node on the plane between higher neighbours made an STL edge of four faces; every
+    # node within the snap distance goes beyond the plane (stage.mesh_face), on any CPU
+    from pipeline.geometry.smoothing import SNAP_MM
+    from pipeline.geometry.stage import mesh_face, smooth_for_part
+
+    design, hf = _zoo_part(surface, ZOO_PARTS[surface], step=False)
+    sm = smooth_for_part(design, hf)
+    g = design.geometry
+    face = mesh_face(sm.surface, hf, g.mesh_tolerance, g.max_refine, "<test>")
+    z = face.vertices[:, 2]
+    for plane in (sm.surface.z_lo, sm.surface.z_hi):
+        gap = np.abs(z - plane)
+        assert gap.min() >= 0.5 * SNAP_MM, f"a node {gap.min():.2e} mm from the plane {plane:g}"
+    # the fit dips below the floor at the rims, and snapped nodes sit just beyond it: the test bites
+    assert (np.abs(z - sm.surface.z_lo) < 2 * SNAP_MM).any()
+
+
 #: A zoo optimum (seed 3) with a third of it on the top clip plane, as the STEP broke it.
 ZOO_TOP_PLATEAU = {
     "box": {"width": 133.44064523084904, "depth": 131.1208744122388, "height": 29.458427787398442},
@@ -655,6 +716,17 @@ ZOO_TOP_PLATEAU = {
     "source": {"kind": "isotropic"},
     "optics": {"max_reflections": 50, "reflectivity": {
         "reflector": 0.9051882527726626, "walls": 0.9679884167224071, "window": 0.9368281835139081}}}
+
+
+def test_the_step_s_region_above_the_wall_top_starts_clear_of_a_face_that_touches_it():
+    # A box face on the plane a top plateau's fit touches made OCC's last boolean empty;
+    # the test below meets that only where the CPU's rounding puts the fit on the plane.
+    from pipeline.geometry.export_step import above_wall_bottom
+
+    H = 20.0
+    assert above_wall_bottom(H, H, np.array([3.0, H - 0.5])) == H          # face below: the wall top
+    gap = above_wall_bottom(H, H, np.array([3.0, H])) - H                   # face on the top plane
+    assert 1e-5 <= gap <= 1e-2        # clear of OCC's 1e-7 mm, far below a printer's resolution
 
 
 def test_a_zoo_part_with_a_plateau_on_the_top_exports_one_step_solid(tmp_path):
@@ -742,6 +814,22 @@ def test_a_part_whose_tight_fit_breaks_its_step_is_fitted_to_the_next_tolerance(
     assert "STEP" in sm["exact_fits_refused"][0][1]
     assert info["step"]["reimported"]["solids"] == 1
     assert abs(info["step"]["volume_vs_stl_rel"]) < 1e-3
+
+
+def test_a_tight_fit_the_face_mesh_cannot_meet_falls_back_to_the_next_tolerance(tmp_path):
+    """The same fallback on any CPU and OCC: the test above needs a STEP that OCC breaks,
+    which it does not on every machine (on the Zen 5 of 2026-12-24 it skips).  Here the
+    face's mesh refusal triggers it: with at most 4 subdivisions a cell, this optimum's
+    0.5 um fit meets a chord tolerance of 17.74 um and its 5 um fit one of 17.20 um
+    (bisected), so at 17.5 um only the looser fit makes a part."""
+    name = "zoo-lambertian-wall-3.npz"
+    design, hf = _zoo_part(name, ZOO_PARTS[name], step=False)
+    design = design.replace(geometry=dataclasses.replace(design.geometry, max_refine=4,
+                                                         mesh_tolerance=0.0175))
+    sm = shape(design, hf, tmp_path)["smoothing"]
+    assert sm["exact"] and sm["exact_fit_mm"] == EXACT_FIT_MM
+    assert [fit for fit, _ in sm["exact_fits_refused"]] == [EXACT_FIT_TIGHT_MM]
+    assert "geometry.mesh_tolerance" in sm["exact_fits_refused"][0][1]
 
 
 #: A zoo optimum (seed 2, perfect mirrors) whose resonance is in the 64 x 64 grid's facets.

@@ -30,6 +30,20 @@ CLIP_GAP = 1e-3
 _PARALLEL = True
 
 
+def above_wall_bottom(wall_top: float, z_hi: float, face_heights: np.ndarray) -> float:
+    """Height of the bottom face of the STEP's region above the wall top, mm.
+
+    The wall top itself, unless the fit reaches that plane (a plateau on the
+    top clip: its rim aimed beyond it, its inside free), where a box face on a
+    spline that touches it made the last common come out empty ("0 solids";
+    a zoo surface, a third of it on the top): then CLIP_GAP above, as the
+    floor's clip sits below.
+    """
+    if float(np.max(face_heights)) >= z_hi - CLIP_GAP:
+        return wall_top + CLIP_GAP
+    return wall_top
+
+
 def spline_to_geom(spline, dz: float = 0.0):
     """The scipy bicubic spline z(x, y) as an exact Geom_BSplineSurface (u = x, v = y).
 
@@ -150,16 +164,9 @@ def build_step_solid(layout: Layout, face, back):
         # boolean drop a third of the part (xarapuca-cell, plane at 6.97 mm: -32.8 %)
         column = _op("common", column, _box(-1, W + 1, -1, D + 1, face.z_lo - CLIP_GAP, z_big + 2),
                      "clip below")
-    # The region above the wall top: its bottom face at the wall top z = z_hi, unless the
-    # fit reaches that plane (a plateau on the top clip: its rim aimed beyond it, its
-    # inside free), where a box face on a spline that touches it made the last common
-    # come out empty ("0 solids"; a zoo surface, a third of it on the top): then it sits
-    # CLIP_GAP above, as the floor's clip sits below.
-    bottom = L.flange_bottom
-    if sampled.max() >= face.z_hi - CLIP_GAP:
-        bottom += CLIP_GAP
     above = _op("fuse", column, _box(L.outline[0] - 1, L.outline[1] + 1, L.outline[2] - 1,
-                                      L.outline[3] + 1, bottom, z_big + 1), "above")
+                                      L.outline[3] + 1, above_wall_bottom(L.flange_bottom, face.z_hi, sampled),
+                                      z_big + 1), "above")
     if L.back == "flat":
         keep = _box(*L.outline, L.z_low - 1, L.z_top)
     else:

@@ -86,7 +86,8 @@ def main() -> int:
         from pipeline_old.trace.scene import Scene as OldScene
 
         print(f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cpus, numba threads "
-              f"{numba.get_num_threads()}, load {os.getloadavg()[0]:.2f}; {args.photons} photons, "
+              f"{numba.get_num_threads()}, load {os.getloadavg()[0]:.2f}; "
+              f"{'40 surfaces x 2000' if args.rough else args.photons} photons, "
               f"best of {args.rounds} interleaved rounds, CPU time, {args.engine}")
         if args.rough:
             _rough_populations(args, old_kernel, new_kernel, load_old, load_new, OldScene, NewScene)

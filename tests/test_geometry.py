@@ -264,6 +264,49 @@ def test_3mf_holds_the_same_mesh_in_mm(exported):
     assert m.is_watertight and m.volume == pytest.approx(info["volume_mm3"], rel=1e-9)
 
 
+def test_3mf_entries_are_dated_the_zip_epoch_not_the_time_of_writing(exported):
+    import zipfile
+
+    design, hf, out, info = exported
+    with zipfile.ZipFile(out / "reflector.3mf") as z:
+        assert {e.date_time for e in z.infolist()} == {(1980, 1, 1, 0, 0, 0)}
+
+
+def test_with_source_date_epoch_the_part_s_files_are_byte_identical_run_to_run(tmp_path):
+    # `pipeline shape` twice, a second or more apart: only the STEP header's time stamp
+    # could differ, and SOURCE_DATE_EPOCH fixes it.  (OCC numbers the STEP product of
+    # every file a process writes, so the comparison is between processes, as runs are.)
+    import os
+    import subprocess
+    import sys
+    import time
+
+    root = Path(__file__).resolve().parents[1]
+    env = dict(os.environ, SOURCE_DATE_EPOCH="1000000000")
+    for run in ("a", "b"):
+        subprocess.run([sys.executable, "-m", "pipeline", "shape", str(root / "designs" / "antenna.toml"),
+                        "--surface", str(root / "designs" / "antenna" / "surface.npz"),
+                        "--out", str(tmp_path / run)], check=True, env=env, capture_output=True)
+        time.sleep(1.1)
+    assert "'2001-09-09T01:46:40'" in (tmp_path / "a" / "reflector.step").read_text()[:400]
+    for name in ("reflector.stl", "reflector.3mf", "reflector.step", "reflector-print.stl", "reflector.gdml",
+                 "trap.gdml"):
+        assert (tmp_path / "a" / name).read_bytes() == (tmp_path / "b" / name).read_bytes(), name
+    files = [json.loads((tmp_path / run / "geometry.json").read_text())["files"] for run in ("a", "b")]
+    assert files[0] == files[1]
+
+
+def test_a_malformed_source_date_epoch_is_one_line_naming_it(monkeypatch):
+    from pipeline.errors import InputError
+    from pipeline.geometry.export_step import step_time_stamp
+
+    monkeypatch.setenv("SOURCE_DATE_EPOCH", "yesterday")
+    with pytest.raises(InputError, match="SOURCE_DATE_EPOCH.*whole seconds"):
+        step_time_stamp()
+    monkeypatch.delenv("SOURCE_DATE_EPOCH")
+    assert step_time_stamp() is None
+
+
 def test_print_copy_transform(exported):
     import trimesh
 

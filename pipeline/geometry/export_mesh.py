@@ -32,12 +32,17 @@ _RELS = (
     "</Relationships>")
 
 
+#: The date of every entry of a 3MF package: the zip format's epoch.
+ZIP_DATE = (1980, 1, 1, 0, 0, 0)
+
+
 def threemf_bytes(mesh, name: str = "reflector") -> bytes:
     """A 3MF package (core spec, ``unit="millimeter"``): one object, one build item.
 
     trimesh's own `export_3MF` needs lxml, which the project does not depend
     on; this writer uses only the standard library and writes the same
-    structure (17 significant digits, so it round-trips exactly).
+    structure (17 significant digits, so it round-trips exactly).  Every entry
+    is dated ZIP_DATE, so the package's bytes depend on the mesh alone.
     """
     import io
     import zipfile
@@ -55,10 +60,13 @@ def threemf_bytes(mesh, name: str = "reflector") -> bytes:
         f"<vertices>{verts}</vertices><triangles>{tris}</triangles>"
         '</mesh></object></resources><build><item objectid="1"/></build></model>')
     buf = io.BytesIO()
-    with zipfile.ZipFile(buf, "w", compression=zipfile.ZIP_DEFLATED, compresslevel=5) as z:
-        z.writestr("[Content_Types].xml", _CONTENT_TYPES)
-        z.writestr("_rels/.rels", _RELS)
-        z.writestr("3D/3dmodel.model", model)
+    with zipfile.ZipFile(buf, "w") as z:
+        for name_in_zip, text in (("[Content_Types].xml", _CONTENT_TYPES), ("_rels/.rels", _RELS),
+                                  ("3D/3dmodel.model", model)):
+            # the zip's own epoch, not the time of writing: the same mesh, the same bytes
+            entry = zipfile.ZipInfo(name_in_zip, date_time=ZIP_DATE)
+            entry.external_attr = 0o644 << 16
+            z.writestr(entry, text, compress_type=zipfile.ZIP_DEFLATED, compresslevel=5)
     return buf.getvalue()
 
 

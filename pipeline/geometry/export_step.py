@@ -228,6 +228,30 @@ def _quiet() -> None:
         printer.SetTraceLevel(Message_Gravity.Message_Fail)
 
 
+def step_time_stamp() -> str | None:
+    """The STEP header's time stamp from ``SOURCE_DATE_EPOCH``, or None (OCC's: the time of writing).
+
+    The header's FILE_NAME carries when the file was made (ISO 10303-21); it is
+    the only byte of the STEP that differs between two runs of the same design
+    and surface.  The reproducible-builds variable fixes it, so that the part's
+    files are byte-identical run to run (geometry.json's sha256 included).
+    """
+    import os
+    from datetime import datetime, timezone
+
+    from pipeline.errors import InputError
+
+    value = os.environ.get("SOURCE_DATE_EPOCH")
+    if value is None:
+        return None
+    try:
+        moment = datetime.fromtimestamp(int(value), tz=timezone.utc)
+    except (ValueError, OverflowError, OSError):
+        raise InputError("environment", "SOURCE_DATE_EPOCH",
+                         f"must be whole seconds since 1970-01-01 UTC, got {value!r}") from None
+    return moment.strftime("%Y-%m-%dT%H:%M:%S")
+
+
 def write_step(solid, path: Path) -> None:
     """Export `solid` to STEP AP214 in mm; raise CheckFailed when the writer fails."""
     from OCP.IFSelect import IFSelect_RetDone
@@ -240,6 +264,12 @@ def write_step(solid, path: Path) -> None:
     Interface_Static.SetCVal_s("write.step.schema", "AP214IS")
     if writer.Transfer(solid, STEPControl_AsIs) != IFSelect_RetDone:
         raise CheckFailed("geometry: STEP: the solid could not be translated to STEP")
+    stamp = step_time_stamp()
+    if stamp is not None:
+        from OCP.APIHeaderSection import APIHeaderSection_MakeHeader
+        from OCP.TCollection import TCollection_HAsciiString
+
+        APIHeaderSection_MakeHeader(writer.Model()).SetTimeStamp(TCollection_HAsciiString(stamp))
     if writer.Write(str(path)) != IFSelect_RetDone or Path(path).stat().st_size == 0:
         from pipeline.atomic import target_of, why_write_failed
         from pipeline.errors import MachineError, os_cause

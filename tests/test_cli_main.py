@@ -79,3 +79,18 @@ def test_ci_runs_check_unconditionally():
     lines = [line.strip() for line in ci.splitlines() if line.strip() and not line.strip().startswith("#")]
     assert "pipeline check" in lines                 # its own line: not behind an `if`
     assert not any(line.startswith("if") and "check" in line for line in lines)
+
+
+def test_a_malformed_source_date_epoch_is_one_line_before_anything_runs(tmp_path):
+    # numpy's f2py, which scipy imports, reads the variable with int(): without the CLI's own
+    # check first, `pipeline shape` ended in its traceback
+    import os
+
+    out = tmp_path / "part"
+    r = subprocess.run([sys.executable, "-m", "pipeline", "shape", str(ROOT / "designs" / "antenna.toml"),
+                        "--surface", str(ROOT / "designs" / "antenna" / "surface.npz"), "--out", str(out)],
+                       capture_output=True, text=True, env=dict(os.environ, SOURCE_DATE_EPOCH="yesterday"))
+    assert r.returncode == 2
+    assert r.stderr.strip().splitlines() == [
+        "pipeline: environment: SOURCE_DATE_EPOCH: must be whole seconds since 1970-01-01 UTC, got 'yesterday'"]
+    assert not out.exists()

@@ -131,6 +131,13 @@ def _what(args) -> str:
 
 def main(argv: list[str] | None = None) -> int:
     """Run the CLI on argv (default sys.argv[1:]); return the exit code."""
+    from pipeline.source_date import source_date
+
+    try:
+        source_date()  # before any command loads scipy, whose numpy.f2py reads it too
+    except PipelineError as exc:
+        print(f"pipeline: {exc}", file=sys.stderr)
+        return exc.exit_code
     try:
         parser = build_parser()
     except CommandLoadError as exc:

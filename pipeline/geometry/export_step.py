@@ -236,20 +236,10 @@ def step_time_stamp() -> str | None:
     and surface.  The reproducible-builds variable fixes it, so that the part's
     files are byte-identical run to run (geometry.json's sha256 included).
     """
-    import os
-    from datetime import datetime, timezone
+    from pipeline.source_date import source_date
 
-    from pipeline.errors import InputError
-
-    value = os.environ.get("SOURCE_DATE_EPOCH")
-    if value is None:
-        return None
-    try:
-        moment = datetime.fromtimestamp(int(value), tz=timezone.utc)
-    except (ValueError, OverflowError, OSError):
-        raise InputError("environment", "SOURCE_DATE_EPOCH",
-                         f"must be whole seconds since 1970-01-01 UTC, got {value!r}") from None
-    return moment.strftime("%Y-%m-%dT%H:%M:%S")
+    moment = source_date()
+    return None if moment is None else moment.strftime("%Y-%m-%dT%H:%M:%S")
 
 
 def write_step(solid, path: Path) -> None:

@@ -232,7 +232,7 @@ def step_time_stamp() -> str | None:
     """The STEP header's time stamp from ``SOURCE_DATE_EPOCH``, or None (OCC's: the time of writing).
 
     The header's FILE_NAME carries when the file was made (ISO 10303-21); it is
-    the only byte of the STEP that differs between two runs of the same design
+    the only field of the STEP that differs between two runs of the same design
     and surface.  The reproducible-builds variable fixes it, so that the part's
     files are byte-identical run to run (geometry.json's sha256 included).
     """

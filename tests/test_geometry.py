@@ -713,19 +713,14 @@ RIM_CROSSING_MM = 0.02
 
 @pytest.mark.parametrize("surface", sorted(ZOO_PARTS))
 def test_the_exact_fit_crosses_the_floor_at_every_plateau_rim(surface):
-    from pipeline.geometry.smoothing import plateau
+    from pipeline.geometry.smoothing import _has_neighbour, plateau
     from pipeline.geometry.stage import smooth_for_part
 
     design, hf = _zoo_part(surface, ZOO_PARTS[surface], step=False)
     sm = smooth_for_part(design, hf)
     assert sm.exact
     on = hf.z <= hf.z.min() + 1e-9
-    nb = np.zeros_like(on)
-    nb[1:, :] |= on[:-1, :]
-    nb[:-1, :] |= on[1:, :]
-    nb[:, 1:] |= on[:, :-1]
-    nb[:, :-1] |= on[:, 1:]
-    rim = on & nb & ~plateau(on)
+    rim = on & _has_neighbour(on) & ~plateau(on)      # the rim as rim_targets finds it
     assert rim.sum() > 10
     X, Y = np.meshgrid(hf.x, hf.y)
     below = hf.z.min() - sm.surface.spline.ev(X[rim], Y[rim])

@@ -18,7 +18,7 @@ PREFIX = "# Outside the zoo: "
 
 
 def test_there_are_designs_to_run():
-    assert len(DESIGNS) >= 18
+    assert len(DESIGNS) >= 26
 
 
 @pytest.mark.parametrize("path", DESIGNS, ids=[p.stem for p in DESIGNS])

@@ -43,7 +43,11 @@ from elsewhere only to its departure bounds; a last table compares the
 parts with every part held to those limits (`summarize_within_limits`).
 
 Results go to exports/zoo/SEED/NAME.json (a finished design is not re-run
-unless --force), the table to exports/zoo/SEED/summary.md.  Needs nevergrad
+unless --force), the table to exports/zoo/SEED/summary.md.  `--run-seed R`
+runs every method again with its own seed R instead of 1 (ours' `--seed`,
+the baselines' random streams and search photons) on the same designs and
+the same final photons, into exports/zoo/SEED-runR: how far a method's
+result moves with its seed alone.  Needs nevergrad
 for ngopt / pso (`pip install -e '.[zoo]'`).
 """
 
@@ -75,6 +79,9 @@ BUDGET = 5000
 PHOTONS = 2000
 FINAL_PHOTONS = 100_000
 FINAL_SEED = 90210
+#: Search photon seeds of one run seed to the next (--run-seed): apart by more than any
+#: run's fitness calls, so no two runs share photons.
+SEARCH_SEED_STRIDE = 100_000
 GENERIC_MODES = 4
 #: With --shape, a baseline whose surface efficiency is at least this fraction of ours
 #: is shaped and verified too; further below, its surface's efficiency stands in for
@@ -149,6 +156,9 @@ class Generic:
         self.limits = FabricationLimits.from_design(design, self.x, self.y)
         self.scene = Scene.from_design(design)
         self.H = design.box.height
+        # the run's seed (--run-seed, in the design's ga.seed as ours takes it): the
+        # baselines' own streams and their search photons; seed 1 is the zoo's first run
+        self.seed = design.ga.seed
         self.evaluations = 0
         self.calls = 0
 
@@ -160,7 +170,8 @@ class Generic:
 
         self.calls += 1
         self.evaluations += len(zs)
-        return trace_population(self.scene, self.x, self.y, zs, PHOTONS, 1000 + self.calls).efficiency
+        photon_seed = 1000 + self.calls + SEARCH_SEED_STRIDE * (self.seed - 1)
+        return trace_population(self.scene, self.x, self.y, zs, PHOTONS, photon_seed).efficiency
 
     def fitness(self, genes) -> np.ndarray:
         return self.fitness_of_heights(self.heights(genes))
@@ -217,7 +228,7 @@ def _random_genes(g: Generic, n: int, rng) -> np.ndarray:
 
 def run_random(design, out: Path):
     g = Generic(design)
-    rng = np.random.default_rng(7)
+    rng = np.random.default_rng(6 + g.seed)
     best, best_f = None, -1.0
     while g.evaluations < BUDGET:
         genes = _random_genes(g, 100, rng)
@@ -232,7 +243,7 @@ def run_cma(design, out: Path):
     import cma
 
     g = Generic(design)
-    es = cma.CMAEvolutionStrategy(g.start(), 0.25 * g.H, {"seed": 7, "verbose": -9})
+    es = cma.CMAEvolutionStrategy(g.start(), 0.25 * g.H, {"seed": 6 + g.seed, "verbose": -9})
     while g.evaluations < BUDGET and not es.stop():
         X = np.array(es.ask())
         es.tell(list(X), list(-g.fitness(X)))
@@ -244,7 +255,7 @@ def _nevergrad(design, name: str):
 
     g = Generic(design)
     param = ng.p.Array(init=g.start(), lower=-g.H, upper=g.H)
-    param.random_state = np.random.RandomState(7)
+    param.random_state = np.random.RandomState(6 + g.seed)
     workers = 20
     opt = ng.optimizers.registry[name](parametrization=param, budget=BUDGET, num_workers=workers)
     while g.evaluations < BUDGET:
@@ -400,13 +411,15 @@ def _toml(table: dict) -> str:
     return "\n".join(lines) + "\n"
 
 
-def run_design(family: str, table: dict, methods, root: Path, force: bool, shape: bool) -> dict:
+def run_design(family: str, table: dict, methods, root: Path, force: bool, shape: bool,
+               run_seed: int = 1) -> dict:
     out = root / table["name"]
     path = root / f"{table['name']}.json"
     done = json.loads(path.read_text()) if path.is_file() else {}
     if done.get("table") != table:
         done = {}
     design = on_ours_grid(design_from_dict(table, table["name"]))
+    design = design.replace(ga=dataclasses.replace(design.ga, seed=run_seed))
     out.mkdir(parents=True, exist_ok=True)
     # --force re-runs the methods asked for; the others' results stay
     rerun = set(methods) if force else set()
@@ -575,6 +588,10 @@ def summarize_within_limits(docs: list[dict]) -> list[str]:
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--seed", type=int, default=2, help="the zoo's seed")
+    ap.add_argument("--run-seed", type=int, default=1,
+                    help="every method's own seed (ours' --seed, the baselines' streams and search "
+                         "photons); the final photons stay the same. Results of a seed other than 1 "
+                         "go to OUT/SEED-runR")
     ap.add_argument("--per-family", type=int, default=4)
     ap.add_argument("--methods", default=",".join(METHODS), help="comma-separated, of " + ", ".join(METHODS))
     ap.add_argument("--families", default=",".join(FAMILIES))
@@ -592,7 +609,10 @@ def main(argv=None) -> int:
     if bad:
         ap.error(f"unknown method(s) {bad}")
     families = set(args.families.split(","))
-    root = Path(args.out) / (f"{args.seed}-perfect" if args.perfect else str(args.seed))
+    if args.run_seed < 1:
+        ap.error(f"--run-seed: must be >= 1, got {args.run_seed}")
+    root = Path(args.out) / ((f"{args.seed}-perfect" if args.perfect else str(args.seed))
+                             + (f"-run{args.run_seed}" if args.run_seed != 1 else ""))
     root.mkdir(parents=True, exist_ok=True)
     zoo = generate_zoo(args.seed, args.per_family, args.perfect)
     pick = [int(i) for i in args.designs.split(",") if i] or range(len(zoo))
@@ -606,7 +626,7 @@ def main(argv=None) -> int:
             if path.is_file():
                 docs.append(json.loads(path.read_text()))
             continue
-        docs.append(run_design(family, table, methods, root, args.force, args.shape))
+        docs.append(run_design(family, table, methods, root, args.force, args.shape, args.run_seed))
         ours = docs[-1]["methods"].get("ours", {})
         print(f"{table['name']}: " + ", ".join(f"{m} {r['efficiency']:.4f}" for m, r in docs[-1]["methods"].items())
               + (f"  (ours {ours.get('seconds', 0):.0f} s)" if ours else ""), flush=True)

@@ -47,7 +47,8 @@ unless --force), the table to exports/zoo/SEED/summary.md.  `--run-seed R`
 runs every method again with its own seed R instead of 1 (ours' `--seed`,
 the baselines' random streams and search photons) on the same designs and
 the same final photons, into exports/zoo/SEED-runR: how far a method's
-result moves with its seed alone.  Needs nevergrad
+result moves with its seed alone; `--summary --run-seeds 1,2,3` then
+tabulates each method's mean over those seeds (`summarize_run_seeds`).  Needs nevergrad
 for ngopt / pso (`pip install -e '.[zoo]'`).
 """
 
@@ -502,6 +503,47 @@ def summarize(docs: list[dict]) -> str:
     return "\n".join(lines) + "\n"
 
 
+def summarize_run_seeds(runs: dict[int, list[dict]]) -> str:
+    """Markdown: each method's surface efficiency over several run seeds (`--run-seed`), per design.
+
+    `runs` maps a run seed to its docs (the same designs, the same final
+    photons).  Per design: each method's mean over the seeds, with its
+    lowest and highest; ours' mean against the best baseline's mean; then per
+    family the median and worst of that ratio, and of the single-seed ratios
+    it averages (how far one seed's comparison can stray).
+    """
+    seeds = sorted(runs)
+    by_name = [{d["table"]["name"]: d for d in runs[r]} for r in seeds]
+    names = [n for n in by_name[0] if all(n in b for b in by_name)]
+    methods = [m for m in METHODS
+               if all(m in b[n]["methods"] and "efficiency" in b[n]["methods"][m] for b in by_name for n in names)]
+    lines = [f"run seeds {', '.join(map(str, seeds))}: mean (lowest-highest) of each method's surface on the final photons",
+             "", "| design | " + " | ".join(methods) + " | ours / best baseline, means | single seeds |",
+             "|---|" + "---|" * (len(methods) + 2)]
+    family: dict[str, list[float]] = {}
+    single: dict[str, list[float]] = {}
+    for n in names:
+        eff = {m: np.array([b[n]["methods"][m]["efficiency"] for b in by_name]) for m in methods}
+        base = [m for m in methods if m != "ours"]
+        best = max(base, key=lambda m: eff[m].mean())
+        ratio = eff["ours"].mean() / eff[best].mean() if eff[best].mean() > 0 else float("nan")
+        per_seed = [eff["ours"][k] / max(eff[m][k] for m in base) for k in range(len(seeds))]
+        fam = by_name[0][n]["family"]
+        family.setdefault(fam, []).append(ratio)
+        single.setdefault(fam, []).extend(per_seed)
+        cells = [f"{eff[m].mean():.4f} ({eff[m].min():.4f}-{eff[m].max():.4f})" for m in methods]
+        lines.append(f"| {n} | " + " | ".join(cells) + f" | {ratio:.3f} ({best}) | "
+                     + ", ".join(f"{v:.3f}" for v in per_seed) + " |")
+    lines += ["", "| family | designs | median, means | worst, means | median, single seeds | worst, single seeds |",
+              "|---|---|---|---|---|---|"]
+    for fam in FAMILIES:
+        if fam in family:
+            v, w = np.array(family[fam]), np.array(single[fam])
+            lines.append(f"| {fam} | {v.size} | {np.nanmedian(v):.3f} | {np.nanmin(v):.3f} | "
+                         f"{np.nanmedian(w):.3f} | {np.nanmin(w):.3f} |")
+    return "\n".join(lines) + "\n"
+
+
 def summarize_parts(docs: list[dict]) -> list[str]:
     """Markdown lines: ours' part against the best baseline's part, per design and per family.
 
@@ -592,6 +634,9 @@ def main(argv=None) -> int:
                     help="every method's own seed (ours' --seed, the baselines' streams and search "
                          "photons); the final photons stay the same. Results of a seed other than 1 "
                          "go to OUT/SEED-runR")
+    ap.add_argument("--run-seeds", default="",
+                    help="with --summary: comma-separated run seeds already run, tabulated together "
+                         "(each method's mean over them, per design)")
     ap.add_argument("--per-family", type=int, default=4)
     ap.add_argument("--methods", default=",".join(METHODS), help="comma-separated, of " + ", ".join(METHODS))
     ap.add_argument("--families", default=",".join(FAMILIES))
@@ -611,20 +656,26 @@ def main(argv=None) -> int:
     families = set(args.families.split(","))
     if args.run_seed < 1:
         ap.error(f"--run-seed: must be >= 1, got {args.run_seed}")
-    root = Path(args.out) / ((f"{args.seed}-perfect" if args.perfect else str(args.seed))
-                             + (f"-run{args.run_seed}" if args.run_seed != 1 else ""))
-    root.mkdir(parents=True, exist_ok=True)
     zoo = generate_zoo(args.seed, args.per_family, args.perfect)
     pick = [int(i) for i in args.designs.split(",") if i] or range(len(zoo))
+    if args.run_seeds:
+        if not args.summary:
+            ap.error("--run-seeds tabulates runs already made: use it with --summary")
+        seeds = [int(r) for r in args.run_seeds.split(",") if r]
+        runs = {r: _saved_docs(_zoo_root(args, r), zoo, pick, families) for r in seeds}
+        text = summarize_run_seeds(runs)
+        (Path(args.out) / f"{_zoo_root(args, 1).name}-run-seeds.md").write_text(text)
+        print(text)
+        return 0
+    root = _zoo_root(args, args.run_seed)
+    root.mkdir(parents=True, exist_ok=True)
     docs = []
     for i in pick:
         family, table = zoo[i]
         if family not in families:
             continue
         if args.summary:
-            path = root / f"{table['name']}.json"
-            if path.is_file():
-                docs.append(json.loads(path.read_text()))
+            docs += _saved_docs(root, zoo, [i], families)
             continue
         docs.append(run_design(family, table, methods, root, args.force, args.shape, args.run_seed))
         ours = docs[-1]["methods"].get("ours", {})
@@ -634,6 +685,23 @@ def main(argv=None) -> int:
     (root / "summary.md").write_text(text)
     print(text)
     return 0
+
+
+def _zoo_root(args, run_seed: int) -> Path:
+    """The folder of one zoo seed's results for one run seed (run seed 1: the zoo's first run)."""
+    return Path(args.out) / ((f"{args.seed}-perfect" if args.perfect else str(args.seed))
+                             + (f"-run{run_seed}" if run_seed != 1 else ""))
+
+
+def _saved_docs(root: Path, zoo, pick, families) -> list[dict]:
+    """The results already in `root` of the picked designs of `families`."""
+    docs = []
+    for i in pick:
+        family, table = zoo[i]
+        path = root / f"{table['name']}.json"
+        if family in families and path.is_file():
+            docs.append(json.loads(path.read_text()))
+    return docs
 
 
 if __name__ == "__main__":

@@ -147,3 +147,17 @@ def test_the_run_seed_reaches_every_method_and_only_the_search_photons(zoo, tmp_
     assert np.array_equal(first.fitness_of_heights(zs), want)
     again = zoo.Generic(design.replace(ga=zoo.dataclasses.replace(design.ga, seed=2)))
     assert not np.array_equal(again.fitness_of_heights(zs), want)
+
+
+def test_run_seeds_compare_each_method_by_its_mean_over_the_seeds(zoo):
+    # seed 1: NGOpt ahead (0.09 against 0.08); seed 2: ours ahead (0.10 against 0.07).
+    # Over both, ours 0.09 against NGOpt's 0.08: ahead by the means, 0.889 at worst by one seed
+    def doc(ours, ngopt, plane):
+        methods = {"ours": {"efficiency": ours}, "ngopt": {"efficiency": ngopt}, "plane": {"efficiency": plane}}
+        return {"family": "lambertian-wall", "table": {"name": "zoo-lambertian-wall-1"}, "methods": methods}
+
+    text = zoo.summarize_run_seeds({1: [doc(0.08, 0.09, 0.05)], 2: [doc(0.10, 0.07, 0.06)]})
+    row = next(line for line in text.splitlines() if line.startswith("| zoo-lambertian-wall-1 |"))
+    assert "| 0.0900 (0.0800-0.1000) |" in row and "| 1.125 (ngopt) |" in row and "0.889, 1.429" in row
+    family = next(line for line in text.splitlines() if line.startswith("| lambertian-wall |"))
+    assert family == "| lambertian-wall | 1 | 1.125 | 1.125 | 1.159 | 0.889 |"

@@ -669,14 +669,9 @@ def main(argv=None) -> int:
         return 0
     root = _zoo_root(args, args.run_seed)
     root.mkdir(parents=True, exist_ok=True)
-    docs = []
-    for i in pick:
-        family, table = zoo[i]
-        if family not in families:
-            continue
-        if args.summary:
-            docs += _saved_docs(root, zoo, [i], families)
-            continue
+    docs = _saved_docs(root, zoo, pick, families) if args.summary else []
+    to_run = [] if args.summary else [zoo[i] for i in pick if zoo[i][0] in families]
+    for family, table in to_run:
         docs.append(run_design(family, table, methods, root, args.force, args.shape, args.run_seed))
         ours = docs[-1]["methods"].get("ours", {})
         print(f"{table['name']}: " + ", ".join(f"{m} {r['efficiency']:.4f}" for m, r in docs[-1]["methods"].items())

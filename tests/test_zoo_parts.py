@@ -122,23 +122,26 @@ def test_a_design_whose_baselines_have_not_run_yet_is_left_out_of_the_part_table
 
 def test_the_run_seed_reaches_every_method_and_only_the_search_photons(zoo, tmp_path, monkeypatch):
     # `--run-seed R`: every method sees R as the design's ga.seed (ours' --seed), the
-    # baselines draw their search photons from it, and seed 1 is the zoo's first run
-    table = zoo.generate_zoo(2)[4][1]
+    # baselines draw their search photons from it, the final photons stay the same, and
+    # seed 1 is the zoo's first run
+    table = zoo.generate_zoo(2)[8][1]                 # an isotropic-window design: a plane catches light
     seen = []
 
     def record(design, out):
         seen.append(design.ga.seed)
         s = design.surface
-        return np.full((s.ny, s.nx), 5.0), 1
+        return np.full((s.ny, s.nx), 0.6 * design.box.height), 1
 
     monkeypatch.setattr(zoo, "RUNNERS", {"ours": record, "plane": record})
-    zoo.run_design("parallel-wall", table, ["ours", "plane"], tmp_path, force=False, shape=False, run_seed=3)
-    assert seen == [3, 3]
+    third = zoo.run_design("isotropic-window", table, ["ours", "plane"], tmp_path / "r3", False, False, run_seed=3)
+    first = zoo.run_design("isotropic-window", table, ["ours", "plane"], tmp_path / "r1", False, False)
+    assert seen == [3, 3, 1, 1]
+    final = third["methods"]["ours"]["efficiency"]
+    assert final > 0 and first["methods"]["ours"]["efficiency"] == final
     monkeypatch.undo()
 
     from pipeline.trace.kernel import trace_population
 
-    table = zoo.generate_zoo(2)[8][1]                 # an isotropic-window design: a plane catches light
     design = zoo.on_ours_grid(zoo.design_from_dict(table, table["name"]))
     first = zoo.Generic(design)
     zs = np.full((2, first.y.size, first.x.size), 0.6 * first.H)

@@ -388,6 +388,22 @@ def part_face(design, stl: Path) -> dict:
     return face_limits(design, face)
 
 
+def values_within_limits(doc: dict) -> tuple[float, dict[str, float]] | None:
+    """(ours' part, each baseline's value), every part held to the limits ours is held to.
+
+    A part whose face breaks them counts 0 (`within_limits`); a baseline not
+    shaped counts by its surface (`summarize_within_limits` says why).  None
+    when ours' part or its face was not measured, or no baseline ran.
+    """
+    ours = within_limits(doc.get("part"))
+    if ours is None or "face" not in doc["part"]:
+        return None
+    shaped = doc.get("baseline_parts", {})
+    value = {m: within_limits(shaped[m]) if m in shaped else v["efficiency"]
+             for m, v in doc["methods"].items() if m != "ours" and "efficiency" in v}
+    return (ours, value) if value else None
+
+
 def within_limits(info: dict | None) -> float | None:
     """`part_value`, and 0 for a part whose face breaks the slope or curvature limits."""
     value = part_value(info)
@@ -534,14 +550,51 @@ def summarize_run_seeds(runs: dict[int, list[dict]]) -> str:
         cells = [f"{eff[m].mean():.4f} ({eff[m].min():.4f}-{eff[m].max():.4f})" for m in methods]
         lines.append(f"| {n} | " + " | ".join(cells) + f" | {ratio:.3f} ({best}) | "
                      + ", ".join(f"{v:.3f}" for v in per_seed) + " |")
-    lines += ["", "| family | designs | median, means | worst, means | median, single seeds | worst, single seeds |",
-              "|---|---|---|---|---|---|"]
+    lines += _family_lines(family, single)
+    lines += _run_seeds_within_limits(seeds, by_name, names)
+    return "\n".join(lines) + "\n"
+
+
+def _family_lines(family: dict[str, list[float]], single: dict[str, list[float]]) -> list[str]:
+    lines = ["", "| family | designs | median, means | worst, means | median, single seeds | worst, single seeds |",
+             "|---|---|---|---|---|---|"]
     for fam in FAMILIES:
         if fam in family:
             v, w = np.array(family[fam]), np.array(single[fam])
             lines.append(f"| {fam} | {v.size} | {np.nanmedian(v):.3f} | {np.nanmin(v):.3f} | "
                          f"{np.nanmedian(w):.3f} | {np.nanmin(w):.3f} |")
-    return "\n".join(lines) + "\n"
+    return lines
+
+
+def _run_seeds_within_limits(seeds, by_name, names) -> list[str]:
+    """The parts held to the limits (`values_within_limits`), each method's mean over the seeds,
+    for the designs shaped on every seed (--shape); no lines when there are none."""
+    lines = ["", f"parts held to the limits ours is held to, run seeds {', '.join(map(str, seeds))}: "
+             "mean (lowest-highest); a baseline not shaped counts by its surface", "",
+             "| design | ours part | best baseline within the limits, by its mean | ratio of means | single seeds |",
+             "|---|---|---|---|---|"]
+    family: dict[str, list[float]] = {}
+    single: dict[str, list[float]] = {}
+    for n in names:
+        values = [values_within_limits(b[n]) for b in by_name]
+        if any(v is None for v in values):
+            continue
+        methods = set.intersection(*(set(v[1]) for v in values))
+        if not methods:
+            continue
+        ours = np.array([v[0] for v in values])
+        base = {m: np.array([v[1][m] for v in values]) for m in methods}
+        best = max(sorted(base), key=lambda m: base[m].mean())
+        ratio = ours.mean() / base[best].mean() if base[best].mean() > 0 else float("inf")
+        per_seed = [ours[k] / max(base[m][k] for m in base) if max(base[m][k] for m in base) > 0
+                    else float("inf") for k in range(len(seeds))]
+        fam = by_name[0][n]["family"]
+        family.setdefault(fam, []).append(ratio)
+        single.setdefault(fam, []).extend(per_seed)
+        lines.append(f"| {n} | {ours.mean():.4f} ({ours.min():.4f}-{ours.max():.4f}) | "
+                     f"{base[best].mean():.4f} ({best}: {base[best].min():.4f}-{base[best].max():.4f}) | "
+                     f"{ratio:.3f} | " + ", ".join(f"{v:.3f}" for v in per_seed) + " |")
+    return lines + _family_lines(family, single) if family else []
 
 
 def summarize_parts(docs: list[dict]) -> list[str]:
@@ -595,17 +648,11 @@ def summarize_within_limits(docs: list[dict]) -> list[str]:
              "|---|---|---|---|---|"]
     ratios: dict[str, list[float]] = {}
     for d in docs:
-        ours = within_limits(d.get("part"))
-        if ours is None or "face" not in d["part"]:
+        values = values_within_limits(d)
+        if values is None:
             continue
+        ours, value = values
         shaped = d.get("baseline_parts", {})
-        value = {}
-        for m, v in d["methods"].items():
-            if m == "ours" or "efficiency" not in v:
-                continue
-            value[m] = within_limits(shaped[m]) if m in shaped else v["efficiency"]
-        if not value:
-            continue
         best = max(value, key=value.get)
         ratio = ours / value[best] if value[best] > 0 else float("inf")
         ratios.setdefault(d["family"], []).append(ratio)

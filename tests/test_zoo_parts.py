@@ -164,3 +164,22 @@ def test_run_seeds_compare_each_method_by_its_mean_over_the_seeds(zoo):
     assert "| 0.0900 (0.0800-0.1000) |" in row and "| 1.125 (ngopt) |" in row and "0.889, 1.429" in row
     family = next(line for line in text.splitlines() if line.startswith("| lambertian-wall |"))
     assert family == "| lambertian-wall | 1 | 1.125 | 1.125 | 1.159 | 0.889 |"
+
+
+def test_run_seeds_hold_every_part_to_the_limits_before_taking_the_means(zoo):
+    # NGOpt's part leads on seed 1 but breaks the slope limit on seed 2 (counts 0 there):
+    # by the means within the limits the plane (not shaped: its surface) is the best baseline
+    def doc(ours, ngopt, ngopt_violation, plane):
+        face = {"max_slope_deg": 40.0, "min_radius_mm": 5.0, "violation": 0.0}
+        part = {"shape_exit": 0, "verify_exit": 0, "part_efficiency": ours, "face": face}
+        methods = {"ours": {"efficiency": ours}, "ngopt": {"efficiency": ngopt}, "plane": {"efficiency": plane}}
+        ngopt_part = dict(part, part_efficiency=ngopt, face=dict(face, violation=ngopt_violation))
+        return {"family": "lambertian-wall", "table": {"name": "zoo-lambertian-wall-1"}, "methods": methods,
+                "part": part, "baseline_parts": {"ngopt": ngopt_part}}
+
+    text = zoo.summarize_run_seeds({1: [doc(0.08, 0.09, 0.0, 0.05)], 2: [doc(0.10, 0.09, 2.0, 0.06)]})
+    within = text[text.index("parts held to the limits"):].splitlines()
+    row = next(line for line in within if line.startswith("| zoo-lambertian-wall-1 |"))
+    assert row == ("| zoo-lambertian-wall-1 | 0.0900 (0.0800-0.1000) | 0.0550 (plane: 0.0500-0.0600) | "
+                   "1.636 | 0.889, 1.667 |")
+    assert "| lambertian-wall | 1 | 1.636 | 1.636 | 1.278 | 0.889 |" in within

@@ -540,10 +540,7 @@ def summarize_run_seeds(runs: dict[int, list[dict]]) -> str:
     single: dict[str, list[float]] = {}
     for n in names:
         eff = {m: np.array([b[n]["methods"][m]["efficiency"] for b in by_name]) for m in methods}
-        base = [m for m in methods if m != "ours"]
-        best = max(base, key=lambda m: eff[m].mean())
-        ratio = eff["ours"].mean() / eff[best].mean() if eff[best].mean() > 0 else float("nan")
-        per_seed = [eff["ours"][k] / max(eff[m][k] for m in base) for k in range(len(seeds))]
+        best, ratio, per_seed = _against_best(eff["ours"], {m: eff[m] for m in methods if m != "ours"})
         fam = by_name[0][n]["family"]
         family.setdefault(fam, []).append(ratio)
         single.setdefault(fam, []).extend(per_seed)
@@ -553,6 +550,18 @@ def summarize_run_seeds(runs: dict[int, list[dict]]) -> str:
     lines += _family_lines(family, single)
     lines += _run_seeds_within_limits(seeds, by_name, names)
     return "\n".join(lines) + "\n"
+
+
+def _against_best(ours: np.ndarray, base: dict[str, np.ndarray]) -> tuple[str, float, list[float]]:
+    """(the baseline of best mean, ours' mean over its, ours over the best baseline on each seed).
+
+    `ours` and each baseline hold one value per run seed."""
+    def ratio(a: float, b: float) -> float:
+        return a / b if b > 0 else (float("inf") if a > 0 else float("nan"))
+
+    best = max(base, key=lambda m: base[m].mean())
+    per_seed = [ratio(float(ours[k]), max(float(v[k]) for v in base.values())) for k in range(len(ours))]
+    return best, ratio(float(ours.mean()), float(base[best].mean())), per_seed
 
 
 def _family_lines(family: dict[str, list[float]], single: dict[str, list[float]]) -> list[str]:
@@ -583,11 +592,8 @@ def _run_seeds_within_limits(seeds, by_name, names) -> list[str]:
         if not methods:
             continue
         ours = np.array([v[0] for v in values])
-        base = {m: np.array([v[1][m] for v in values]) for m in methods}
-        best = max(sorted(base), key=lambda m: base[m].mean())
-        ratio = ours.mean() / base[best].mean() if base[best].mean() > 0 else float("inf")
-        per_seed = [ours[k] / max(base[m][k] for m in base) if max(base[m][k] for m in base) > 0
-                    else float("inf") for k in range(len(seeds))]
+        base = {m: np.array([v[1][m] for v in values]) for m in sorted(methods)}
+        best, ratio, per_seed = _against_best(ours, base)
         fam = by_name[0][n]["family"]
         family.setdefault(fam, []).append(ratio)
         single.setdefault(fam, []).extend(per_seed)

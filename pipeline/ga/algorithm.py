@@ -93,17 +93,35 @@ class GeneticAlgorithm:
         """Genes ``(P, G)`` of the population to evaluate next (a copy)."""
         return self.genes.copy()
 
-    def tell(self, samples: np.ndarray, reevaluate=None) -> GenerationRecord:
+    def carried(self) -> int:
+        """Rows of the asked population carried from the last generation: elites, then the challenger."""
+        return self.elite_count + int(self.challenger)
+
+    def tell(self, samples: np.ndarray, reevaluate=None, full=None) -> GenerationRecord:
         """Rank the asked population by its fitness samples ``(P, M)`` and breed the next.
 
         ``reevaluate`` is accepted for interface symmetry with `CMAES` and unused.
+        ``full`` ``(P,)`` bool, from a screened generation (`pipeline.ga.screen`):
+        the rows whose samples are on all the generation's photons, the others'
+        on its first share.  The full rows, which hold every carried row and
+        the top of the screening, rank ahead of the rest, each group by the
+        sign test on its own samples, so no two individuals are compared on
+        different photons.
         """
         samples = np.asarray(samples, dtype=np.float64)
         P = self.genes.shape[0]
         if samples.ndim != 2 or samples.shape[0] != P:
             raise ValueError(f"expected samples of shape ({P}, M), got {samples.shape}")
         fitness = samples.mean(axis=1)
-        order = sign_test.rank(samples)
+        if full is None:
+            order = sign_test.rank(samples)
+        else:
+            full = np.asarray(full, dtype=bool)
+            if full.shape != (P,) or not full[:self.carried()].all():
+                raise ValueError("expected full of shape (P,) holding every carried row")
+            top, rest = np.flatnonzero(full), np.flatnonzero(~full)
+            order = np.concatenate([top[sign_test.rank(samples[top])],
+                                    rest[sign_test.rank(samples[rest])]]).astype(np.intp)
         self.generation += 1
         self.evaluations += P
         challenger = -1

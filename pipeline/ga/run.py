@@ -36,6 +36,7 @@ from pipeline.ga.fabrication import FabricationLimits
 from pipeline.ga.portfolio import Portfolio, Request
 from pipeline.ga.population import (focused_radii, focused_sections, plane_heights,
                                    sphere_radii, sphere_sections)
+from pipeline.ga.screen import finalist_count, screened_samples
 from pipeline.ga.settings import grid_axes, grid_nodes, output_axes, output_refine
 from pipeline.surface_io import Heightfield, save_surface
 
@@ -136,7 +137,11 @@ class GenesLoop:
         return Request(self.problem.heights(self._asked), ga.photons,
                        photon_seed(ga.seed, self.inner.generation + 1))
 
-    def tell(self, samples, reevaluate=None) -> GenerationRecord:
+    def carried(self) -> int:
+        """Rows of the next asked population carried from the last (GA only)."""
+        return self.inner.carried()
+
+    def tell(self, samples, reevaluate=None, full=None) -> GenerationRecord:
         first = self.inner.generation < 0
         genes_fn = None
         if reevaluate is not None:
@@ -146,9 +151,15 @@ class GenesLoop:
             def genes_fn(genes):
                 return reevaluate(self.problem.heights(np.asarray(genes)), seed)
         if first:
-            k = int(np.argmax(np.asarray(samples).mean(axis=1)))
+            # the best of those traced on every photon (all of them unless screened)
+            means = np.asarray(samples).mean(axis=1)
+            if full is not None:
+                means = np.where(full, means, -np.inf)
+            k = int(np.argmax(means))
             self.initial_genes = np.array(self._asked[k])
             self.initial_fitness = float(np.asarray(samples)[k].mean())
+        if full is not None:
+            return self.inner.tell(samples, reevaluate=genes_fn, full=full)
         return self.inner.tell(samples, reevaluate=genes_fn)
 
     def result(self):
@@ -185,12 +196,20 @@ class OptimizeResult:
     summary: dict
 
 
+def screened(design) -> bool:
+    """Does the run screen its generations (`[ga] screen` < 1; the GA only)?"""
+    return design.ga.optimizer == "ga" and design.ga.screen < 1.0
+
+
 def fingerprint(design) -> dict:
     """What a checkpoint must match to be resumed (everything but the budget of ga / cmaes)."""
     ga = dataclasses.asdict(design.ga)
     budget = ("generations", "retrace_photons")
     if design.ga.optimizer != "portfolio":
         budget += ("evaluations",)
+    if not screened(design):
+        # a checkpoint written before screening existed still matches
+        budget += ("screen", "finalists")
     for key in budget:
         ga.pop(key)
     fp = {
@@ -328,8 +347,16 @@ def optimize(design, out_dir: str | Path, *, resume: bool = False, workers: int 
         fp = fingerprint(design)
         while not opt.stop():
             req = opt.ask()
-            samples = evaluator.samples(req.heights, req.seed, req.photons, req.guides)
-            record = opt.tell(samples, reevaluate=reevaluate)
+            # The GA's screened generations (pipeline/ga/screen.py); generation 0 fills
+            # the elites from the whole population, so it is traced in full.
+            if screened(design) and opt.generation >= 0:
+                samples, full, _ = screened_samples(
+                    evaluator, req.heights, req.seed, req.photons, ga.screen_photons(), opt.carried(),
+                    finalist_count(ga.population, ga.finalists))
+                record = opt.tell(samples, reevaluate=reevaluate, full=full)
+            else:
+                samples = evaluator.samples(req.heights, req.seed, req.photons, req.guides)
+                record = opt.tell(samples, reevaluate=reevaluate)
             seconds = elapsed0 + time.perf_counter() - t0
             history.append(hist_path, record, seconds)
             arrays, opt_meta = opt.state()

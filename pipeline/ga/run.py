@@ -150,12 +150,8 @@ class GenesLoop:
 
             def genes_fn(genes):
                 return reevaluate(self.problem.heights(np.asarray(genes)), seed)
-        if first:
-            # the best of those traced on every photon (all of them unless screened)
-            means = np.asarray(samples).mean(axis=1)
-            if full is not None:
-                means = np.where(full, means, -np.inf)
-            k = int(np.argmax(means))
+        if first:   # generation 0 is never screened: every row holds all its photons
+            k = int(np.argmax(np.asarray(samples).mean(axis=1)))
             self.initial_genes = np.array(self._asked[k])
             self.initial_fitness = float(np.asarray(samples)[k].mean())
         if full is not None:

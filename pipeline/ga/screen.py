@@ -6,10 +6,9 @@ mating is then nearly uniform among them (fitness-proportional on
 efficiencies that differ by a few percent).  Once generation 0 has filled
 them, the elites change only through the challenger: the best child,
 carried into the next generation and tested there against the weakest
-elite (`algorithm`).  So the photons that decide
-the result are the carried rows' (elites and challenger: pooled fitness and
-the displacement test) and the best children's (which of them becomes the
-challenger).  The rest of the population is only sorted into or out of the
+elite (`algorithm`).  So the photons that decide the result are the
+carried rows' (elites and challenger: pooled fitness and the displacement
+test) and the best children's (which of them becomes the challenger).  The rest of the population is only sorted into or out of the
 mating pool, and on a converged population that sorting is mostly noise at
 the full photon count too (docs/benchmarks.md, "ga_generation").
 Generation 0, where every individual competes for an elite place, is not

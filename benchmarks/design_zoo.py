@@ -17,7 +17,8 @@ for all), so the comparison is paired.
 
 Methods (`METHODS`):
 - ours: `pipeline optimize` defaults (the portfolio);
-- paper_ga: `--optimizer ga` with its defaults (the paper's operators, FFT chromosome);
+- paper_ga: `--optimizer ga --set ga.screen=1`, the paper's GA exactly (its operators,
+  FFT chromosome, every individual on all its photons);
 - sphere: the best of the paper's centred spherical sections;
 - plane: the best flat plane (and the planes with the sensor skirts);
 - random: random search on a generic chromosome;
@@ -195,7 +196,9 @@ def run_ours(design, out: Path):
 def run_paper_ga(design, out: Path):
     from pipeline.ga.run import optimize
 
-    d = design.replace(ga=dataclasses.replace(design.ga, optimizer="ga"))
+    # the paper's GA exactly: every individual on all its photons (the GA's own
+    # default screens them, docs/optimizer.md "Screened generations")
+    d = design.replace(ga=dataclasses.replace(design.ga, optimizer="ga", screen=1.0))
     res = optimize(d, out / "paper_ga")
     return res.surface.z, res.evaluations
 

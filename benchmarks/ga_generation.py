@@ -9,7 +9,8 @@ sign-test batches, rank, breed, history and checkpoint writes) after one
 warm-up generation (numba compilation), and splits out the tracing share.
 ``--screen S`` screens each generation (`[ga] screen`, pipeline/ga/screen.py):
 every individual on S x photons first, the carried rows and the best
-``--finalists`` share on all of them.
+``--finalists`` share on all of them.  The benchmark's default is 1, the
+paper's GA exactly; the GA's own default is ``screen = 0.1``.
 Prints one line per measurement and a JSON summary.
 """
 

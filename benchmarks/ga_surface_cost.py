@@ -63,7 +63,7 @@ def main() -> int:
     design = load_design(args.design)
     design = design.replace(ga=dataclasses.replace(
         design.ga, optimizer="ga", population=200, photons=2000, generations=args.generations,
-        retrace_photons=1000))
+        retrace_photons=1000, screen=1.0))        # the paper's GA exactly
     with tempfile.TemporaryDirectory() as tmp:
         optimize(design, Path(tmp) / "run")
         genes = np.load(Path(tmp) / "run" / "checkpoint.npz")["genes"]

@@ -144,7 +144,7 @@ def test_a_screened_run_traces_its_share_and_the_finalists_and_is_reproducible(t
 
 def test_screening_changes_the_run_and_the_paper_setting_keeps_it(tmp_path):
     """screen = 1 is the unscreened GA bit for bit; a share below 1 is another run."""
-    plain = _ga_design(tmp_path)
+    plain = _ga_design(tmp_path, screen=1.0)
     optimize(plain, tmp_path / "plain")
     optimize(plain.replace(ga=dataclasses.replace(plain.ga, screen=1.0, finalists=0.3)),
              tmp_path / "one")
@@ -160,7 +160,7 @@ def test_screening_changes_the_run_and_the_paper_setting_keeps_it(tmp_path):
 
 def test_an_unscreened_fingerprint_does_not_name_the_screen(tmp_path):
     """So a checkpoint written before screening existed still resumes."""
-    plain = _ga_design(tmp_path)
+    plain = _ga_design(tmp_path, screen=1.0)
     assert "screen" not in fingerprint(plain)["ga"]
     screened = plain.replace(ga=dataclasses.replace(plain.ga, screen=0.5))
     assert fingerprint(screened)["ga"]["screen"] == 0.5
@@ -169,23 +169,42 @@ def test_an_unscreened_fingerprint_does_not_name_the_screen(tmp_path):
     assert "screen" not in fingerprint(folio)["ga"]
 
 
-def test_a_screen_that_does_not_split_into_the_batches_is_one_clear_line(tmp_path, capsys):
+def test_the_screening_is_rounded_up_to_whole_batches():
+    """Any share is accepted: the screening holds the same M batches as the full trace."""
+    from pipeline.ga.settings import GASettings
+
+    def first(**kw):
+        return GASettings(optimizer="ga", **kw).screen_photons()
+
+    assert first(photons=2000, batches=10, screen=0.1) == 200          # the default
+    assert first(photons=2000, batches=10, screen=0.33) == 660
+    assert first(photons=400, batches=5, screen=0.33) == 135           # 132 -> 27 a batch
+    assert first(photons=400, batches=5, screen=0.001) == 5            # at least one a batch
+    assert first(photons=400, batches=5, screen=0.99) == 400           # all: not screened
+    assert not GASettings(optimizer="ga", photons=400, batches=5, screen=0.99).screened()
+    assert GASettings(optimizer="ga", photons=400, batches=5, screen=0.33).screened()
+    assert not GASettings(optimizer="cmaes", screen=0.1).screened()
+
+
+def test_the_ga_screens_by_default_and_one_setting_gives_the_paper(tmp_path):
+    """`--optimizer ga` alone screens (0.1 of the photons); `--set ga.screen=1` is the paper's GA."""
     from pipeline.cli.main import main
 
-    path = tiny_design(tmp_path)
-    code = main(["optimize", str(path), "--out", str(tmp_path / "o"), "--optimizer", "ga",
-                 "--set", "ga.screen=0.33"])
-    err = capsys.readouterr().err
-    assert code == 2
-    assert "screen" in err and "batches = 5" in err and len(err.strip().splitlines()) == 1
-    assert not (tmp_path / "o").exists()
-    # in the file itself: the same line, naming the file and the key
-    text = path.read_text().replace('optimizer = "portfolio"', 'optimizer = "ga"\nscreen = 0.33')
-    path.write_text(text)
-    code = main(["optimize", str(path), "--out", str(tmp_path / "o")])
-    err = capsys.readouterr().err
-    assert code == 2 and str(path) in err and "screen" in err and len(err.strip().splitlines()) == 1
-    assert not (tmp_path / "o").exists()
+    path = tiny_design(tmp_path, optimizer="ga", population=20, generations=2, photons=400)
+    design = load_design(path)
+    assert design.ga.screen == 0.1 and design.ga.screen_photons() == 40
+    ev = _evaluator(design, CountingEvaluator)
+    optimize(design, tmp_path / "default", evaluator=ev)
+    P, N = design.ga.population, design.ga.photons
+    assert ev.calls[:5] == [(P, N), (P, N // 10), (4, N), (P, N // 10), (4, N)]
+    paper = design.replace(ga=dataclasses.replace(design.ga, screen=1.0))
+    ev = _evaluator(paper, CountingEvaluator)
+    optimize(paper, tmp_path / "paper", evaluator=ev)
+    assert ev.calls[:3] == [(P, N)] * 3
+    # from the command line, an uneven share is rounded up and runs
+    code = main(["optimize", str(path), "--out", str(tmp_path / "o"), "--set", "ga.screen=0.33",
+                 "--quiet"])
+    assert code == 0 and (tmp_path / "o" / "surface.npz").is_file()
 
 
 def test_a_screened_run_resumed_after_a_crash_is_bit_identical(tmp_path):

@@ -193,8 +193,8 @@ class OptimizeResult:
 
 
 def screened(design) -> bool:
-    """Does the run screen its generations (`[ga] screen` < 1; the GA only)?"""
-    return design.ga.optimizer == "ga" and design.ga.screen < 1.0
+    """Does the run screen its generations (`[ga] screen`; the GA only)?"""
+    return design.ga.screened()
 
 
 def fingerprint(design) -> dict:

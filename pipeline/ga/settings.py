@@ -8,6 +8,7 @@ values through `override`, with the same checks.
 from __future__ import annotations
 
 import dataclasses
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -190,11 +191,12 @@ class GASettings:
                                    "of the box height (genes are Fourier or Legendre amplitudes in mm)")
     mutation_decay: float = setting(0.0, at_least(0.0), "a gene of frequency level k = max(|ky|, kx) "
                                     "mutates by at most mutation_size / (1 + k)^decay; 0: one size for all (the paper)")
-    screen: float = setting(1.0, in_range(0.0, 1.0, open_lo=True),
+    screen: float = setting(0.1, in_range(0.0, 1.0, open_lo=True),
                             "ga: after generation 0, the share of `photons` every individual is "
-                            "traced on first; only the carried elites, the challenger and the best "
-                            "`finalists` of the rest by that screening get all `photons` (ours; 1: "
-                            "every individual gets them all, the paper)")
+                            "traced on first, rounded up to whole batches; only the carried elites, "
+                            "the challenger and the best `finalists` of the rest by that screening "
+                            "get all `photons` (ours; 1: every individual gets them all, the paper "
+                            "exactly)")
     finalists: float = setting(0.05, in_range(0.0, 1.0, open_lo=True),
                                "ga with screen < 1: the share of the population, best by the "
                                "screening, that is traced on all `photons` beside the carried ones")
@@ -216,8 +218,18 @@ class GASettings:
         return max(0, -(-self.evaluations // self.population) - 1)
 
     def screen_photons(self) -> int:
-        """ga: the photons every individual of a generation is traced on first (`screen`)."""
-        return int(round(self.photons * self.screen))
+        """ga: the photons every individual of a generation is traced on first (`screen`).
+
+        ``screen * photons`` rounded up to a whole number of photons a batch, so
+        the screening splits into the same M batches as the full trace: at least
+        one a batch, at most all `photons` (then the run is not screened).
+        """
+        per_batch = math.ceil(self.photons * self.screen / self.batches - 1e-9)
+        return min(self.photons, max(1, per_batch) * self.batches)
+
+    def screened(self) -> bool:
+        """Does the GA screen its generations (fewer `screen_photons` than `photons`)?"""
+        return self.optimizer == "ga" and self.screen_photons() < self.photons
 
     @staticmethod
     def validate_against(s: "GASettings", design) -> tuple[str, str] | None:
@@ -227,11 +239,6 @@ class GASettings:
             return "guide", f"the guide gene is the portfolio optimiser's, not {s.optimizer}'s"
         if s.photons % s.batches:
             return "photons", f"{s.photons} photons do not split into batches = {s.batches} equal groups"
-        first = s.photons * s.screen
-        uneven = abs(first - round(first)) > 1e-9 or round(first) % s.batches or round(first) < s.batches
-        if s.optimizer == "ga" and s.screen < 1.0 and uneven:
-            return "screen", (f"{s.screen:g} of {s.photons} photons is {first:g}: it must be a whole "
-                              f"number of photons that splits into batches = {s.batches} equal groups")
         if s.elites >= s.population:
             return "elites", f"must be < population ({s.population}), got {s.elites}"
         if s.elite_pool and s.elites and 0.5 ** s.batches >= s.displace_alpha:

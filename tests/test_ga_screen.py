@@ -159,7 +159,7 @@ def test_screening_changes_the_run_and_the_paper_setting_keeps_it(tmp_path):
 
 
 def test_an_unscreened_fingerprint_does_not_name_the_screen(tmp_path):
-    """So a checkpoint written before screening existed still resumes."""
+    """So a checkpoint written before screening existed resumes with `screen = 1`."""
     plain = _ga_design(tmp_path, screen=1.0)
     assert "screen" not in fingerprint(plain)["ga"]
     screened = plain.replace(ga=dataclasses.replace(plain.ga, screen=0.5))

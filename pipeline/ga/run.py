@@ -192,18 +192,13 @@ class OptimizeResult:
     summary: dict
 
 
-def screened(design) -> bool:
-    """Does the run screen its generations (`[ga] screen`; the GA only)?"""
-    return design.ga.screened()
-
-
 def fingerprint(design) -> dict:
     """What a checkpoint must match to be resumed (everything but the budget of ga / cmaes)."""
     ga = dataclasses.asdict(design.ga)
     budget = ("generations", "retrace_photons")
     if design.ga.optimizer != "portfolio":
         budget += ("evaluations",)
-    if not screened(design):
+    if not design.ga.screened():
         # a checkpoint written before screening existed still matches
         budget += ("screen", "finalists")
     for key in budget:
@@ -345,7 +340,7 @@ def optimize(design, out_dir: str | Path, *, resume: bool = False, workers: int 
             req = opt.ask()
             # The GA's screened generations (pipeline/ga/screen.py); generation 0 fills
             # the elites from the whole population, so it is traced in full.
-            if screened(design) and opt.generation >= 0:
+            if ga.screened() and opt.generation >= 0:
                 samples, full, _ = screened_samples(
                     evaluator, req.heights, req.seed, req.photons, ga.screen_photons(), opt.carried(),
                     finalist_count(ga.population, ga.finalists))

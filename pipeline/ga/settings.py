@@ -198,7 +198,7 @@ class GASettings:
                             "get all `photons` (ours; 1: every individual gets them all, the paper "
                             "exactly)")
     finalists: float = setting(0.05, in_range(0.0, 1.0, open_lo=True),
-                               "ga with screen < 1: the share of the population, best by the "
+                               "ga, screened (`screen`): the share of the population, best by the "
                                "screening, that is traced on all `photons` beside the carried ones")
     retrace_photons: int = setting(200_000, at_least(1),
                                    "fresh photons for the final re-trace of the best")

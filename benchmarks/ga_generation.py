@@ -53,11 +53,12 @@ def main() -> int:
     traced, counted = [], []     # seconds and photons of each kernel call
     inner = evaluate.LocalEvaluator.detected
 
-    def timed(self, zs, seed, photons, scene=None):
+    def timed(self, zs, seed, photons, scene=None, first=0):
+        # first: the finalists' photons the screening traced already (not traced again)
         t = time.perf_counter()
-        out = inner(self, zs, seed, photons, scene)
+        out = inner(self, zs, seed, photons, scene, first)
         traced.append(time.perf_counter() - t)
-        counted.append(zs.shape[0] * photons)
+        counted.append(zs.shape[0] * (photons - first))
         return out
 
     evaluate.LocalEvaluator.detected = timed

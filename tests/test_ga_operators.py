@@ -121,3 +121,16 @@ def test_per_gene_mutation_size_decays_with_frequency():
     out = mutation.uniform_mutation(np.zeros((500, 4)), 1.0, [1.0, 0.5, 0.5, 0.1], rng)
     np.testing.assert_array_less(np.abs(out).max(axis=0), [1.0, 0.5, 0.5, 0.1])
     assert np.abs(out[:, 3]).max() > 0.09
+
+
+@pytest.mark.parametrize("size", [0.5, [1.0, 0.5, 0.25, 0.1]])
+def test_mutation_steps_are_rng_uniforms_draw_for_draw(size):
+    # The steps are formed without rng.uniform's broadcasting path; a run's
+    # bytes depend on them being its numbers exactly, in its order of draws.
+    genes = np.random.default_rng(3).normal(size=(300, 4))
+    out = mutation.uniform_mutation(genes, 0.3, size, np.random.default_rng(7))
+    rng = np.random.default_rng(7)
+    bound = np.broadcast_to(np.asarray(size, dtype=np.float64), genes.shape)
+    hit = rng.random(genes.shape) < 0.3
+    expected = np.where(hit, genes + rng.uniform(-bound, bound), genes)
+    assert out.tobytes() == expected.tobytes()

@@ -27,15 +27,18 @@ from ga_helpers import run_files, tiny_design
 
 
 class CountingEvaluator(LocalEvaluator):
-    """The real local evaluator, counting the photons it traces per call."""
+    """The real local evaluator, counting the rows and the photons each it traces per call."""
 
     def __init__(self, *args, **kwargs):
         super().__init__(*args, **kwargs)
         self.calls = []
 
-    def samples(self, zs, seed, photons=None, guides=None):
-        self.calls.append((int(np.shape(zs)[0]), self.photons if photons is None else int(photons)))
-        return super().samples(zs, seed, photons, guides)
+    def detected(self, zs, seed, photons, scene=None, first=0):
+        self.calls.append((int(np.shape(zs)[0]), int(photons) - int(first)))
+        return super().detected(zs, seed, photons, scene, first)
+
+    def traced(self) -> int:
+        return sum(rows * photons for rows, photons in self.calls)
 
 
 def _ga_design(tmp_path, **ga):
@@ -79,15 +82,18 @@ def test_finalist_count_is_a_share_of_the_population_and_at_least_one():
 def test_screened_samples_are_the_unscreened_ones_on_their_photons(tmp_path):
     design = _ga_design(tmp_path)
     zs = _population(design, 9)
-    ev = _evaluator(design)
+    ev = _evaluator(design, CountingEvaluator)
     seed, photons, first = 1234, 400, 100
     whole = ev.samples(zs, seed, photons)
     head = ev.samples(zs, seed, first)
-    samples, full, traced = screen.screened_samples(ev, zs, seed, photons, first, carried=2, count=3)
+    ev.calls.clear()
+    samples, full = screen.screened_samples(ev, zs, seed, photons, first, carried=2, count=3)
     assert full[:2].all() and full.sum() == 5
     np.testing.assert_array_equal(samples[full], whole[full])      # all photons, bit for bit
     np.testing.assert_array_equal(samples[~full], head[~full])     # the screening's first photons
-    assert traced == 9 * first + 5 * photons
+    # the finalists' first photons are the screening's: traced once
+    assert ev.calls == [(9, first), (5, photons - first)]
+    assert ev.traced() == 9 * first + 5 * (photons - first)
     # the finalists beyond the carried rows are the screening's best of the rest
     expected = screen.finalists(head, 2, 3)
     np.testing.assert_array_equal(full, expected)
@@ -133,11 +139,12 @@ def test_a_screened_run_traces_its_share_and_the_finalists_and_is_reproducible(t
     P, N = design.ga.population, design.ga.photons
     G = design.ga.generations
     # generation 0, which fills the elites, on every photon; then each generation the whole
-    # population on a quarter of them and the 2 elites, the challenger and 2 finalists on all
+    # population on a quarter of them and the 2 elites, the challenger and 2 finalists on the
+    # other three quarters
     assert ev.calls[0] == (P, N)
     loop = ev.calls[1:1 + 2 * G]
     assert loop[0::2] == [(P, N // 4)] * G
-    assert loop[1::2] == [(5, N)] * G
+    assert loop[1::2] == [(5, N - N // 4)] * G
     optimize(design, tmp_path / "b")
     assert run_files(tmp_path / "a") == run_files(tmp_path / "b")
 
@@ -196,7 +203,7 @@ def test_the_ga_screens_by_default_and_one_setting_gives_the_paper(tmp_path):
     ev = _evaluator(design, CountingEvaluator)
     optimize(design, tmp_path / "default", evaluator=ev)
     P, N = design.ga.population, design.ga.photons
-    assert ev.calls[:5] == [(P, N), (P, N // 10), (4, N), (P, N // 10), (4, N)]
+    assert ev.calls[:5] == [(P, N), (P, N // 10), (4, N - N // 10), (P, N // 10), (4, N - N // 10)]
     paper = design.replace(ga=dataclasses.replace(design.ga, screen=1.0))
     ev = _evaluator(paper, CountingEvaluator)
     optimize(paper, tmp_path / "paper", evaluator=ev)
@@ -223,3 +230,40 @@ def test_a_screened_run_resumed_after_a_crash_is_bit_identical(tmp_path):
         optimize(design, tmp_path / "run", on_generation=crash)
     optimize(design, tmp_path / "run", resume=True)
     assert run_files(tmp_path / "ref") == run_files(tmp_path / "run")
+
+
+@pytest.mark.parametrize("first, traced", [(100, 300), (40, 360), (135, 400)])
+def test_known_samples_are_not_traced_again_and_change_nothing(tmp_path, first, traced):
+    """`samples(..., known=(first, head))`: only the photons after `first` are traced, the head's
+    counts go to the batches that hold them, and the samples are the whole request's to the bit.
+    A head whose batches straddle the request's (135 photons in 5 batches of 27, against 80) is
+    traced again, whole."""
+    design = _ga_design(tmp_path)
+    assert design.ga.batches == 5
+    zs = _population(design, 6, seed=5)
+    ev = _evaluator(design, CountingEvaluator)
+    whole = ev.samples(zs, 99, 400)
+    head = ev.samples(zs, 99, first)
+    ev.calls.clear()
+    got = ev.samples(zs, 99, 400, known=(first, head))
+    assert got.tobytes() == whole.tobytes()
+    assert ev.calls == [(6, traced)]
+
+
+def test_the_robust_objective_takes_known_samples_part_by_part(tmp_path):
+    """Batch m is part m on its own stream: a shorter request's batch m is that part's first
+    photons, so only the rest of each part is traced, and the samples are the whole request's."""
+    from pipeline.ga.robust import RobustEvaluator, as_built_scene
+    from pipeline.tolerance.settings import ToleranceSettings
+
+    design = _ga_design(tmp_path).replace(tolerance=ToleranceSettings())
+    x, y = grid_axes(design)
+    inner = CountingEvaluator(as_built_scene(design, Scene.from_design(design)), x, y, 80, 1)
+    ev = RobustEvaluator(design, inner, 5)          # what make_robust_evaluator builds, counting
+    zs = _population(design, 4, seed=6)
+    whole = ev.samples(zs, 7, 400)
+    head = ev.samples(zs, 7, 100)
+    ev.inner.calls.clear()
+    got = ev.samples(zs, 7, 400, known=(100, head))
+    assert got.tobytes() == whole.tobytes()
+    assert ev.inner.calls == [(4, 80 - 20)] * 5          # each of the 5 parts: 20 known, 60 traced

@@ -109,7 +109,7 @@ def test_the_portfolio_guide_requests_reach_the_tracer_with_the_moved_guide():
     class Recorder(Evaluator):
         calls = []
 
-        def detected(self, zs, seed, photons, scene=None):
+        def detected(self, zs, seed, photons, scene=None, first=0):
             self.calls.append((zs.copy(), scene))
             return np.zeros((zs.shape[0], self.batches), dtype=np.int64)
 

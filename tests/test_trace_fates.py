@@ -84,3 +84,24 @@ def test_trace_json_reports_fates(tmp_path, capsys):
     assert main(["trace", str(design), "--flat", "10", "--photons", "4000"]) == 0
     out = capsys.readouterr().out
     assert "absorbed" in out and "at the cap" in out
+
+
+def test_a_population_traced_from_a_later_photon_completes_an_earlier_trace():
+    """`trace_population(..., first_photon=k)` traces ids k .. n-1 counted in the batches of all n:
+    added to a trace of the first k photons (regrouped into those batches), it is one whole call,
+    batch by batch and fate by fate -- the screened GA's finalists rely on it (pipeline/ga/screen.py)."""
+    hf = _surface()
+    zs = np.stack([hf.z, np.clip(hf.z - 1.0, 6.0, 15.0), np.full_like(hf.z, 12.0)])
+    n, batches, k = 3_000, 10, 600                # the first 600: 10 batches of 60, in 2 of 300
+    whole = kernel.trace_population(SCENE, hf.x, hf.y, zs, n, 5, batches)
+    head = kernel.trace_population(SCENE, hf.x, hf.y, zs, k, 5, batches)
+    tail = kernel.trace_population(SCENE, hf.x, hf.y, zs, n, 5, batches, first_photon=k)
+    assert tail.photons == n - k
+    regrouped = head.detected_by_batch.reshape(3, 2, 5).sum(axis=2)
+    completed = tail.detected_by_batch.copy()
+    completed[:, :2] += regrouped
+    assert np.array_equal(completed, whole.detected_by_batch)
+    assert np.array_equal(head.fates + tail.fates, whole.fates)
+    assert head.segments + tail.segments == whole.segments
+    with pytest.raises(ValueError, match="first_photon"):
+        kernel.trace_population(SCENE, hf.x, hf.y, zs, n, 5, batches, first_photon=n)

@@ -58,6 +58,8 @@ class FourierChromosome:
                 if p == 0 and c in herm_cols and (2 * r) % self.ny != 0]
         self._herm_r = np.array([h[0] for h in herm], dtype=np.intp)
         self._herm_c = np.array([h[1] for h in herm], dtype=np.intp)
+        # Each gene's float64 slot in the flattened complex spectrum (real part, then imaginary).
+        self._slot = (self.rows * self.ncol + self.cols) * 2 + self.imag
 
     @property
     def levels(self) -> np.ndarray:
@@ -86,9 +88,11 @@ class FourierChromosome:
             raise ValueError(f"expected genes of shape (..., {self.size}), got {genes.shape}")
         lead = genes.shape[:-1]
         spec = np.zeros(lead + (self.ny, self.ncol), dtype=np.complex128)
-        re = ~self.imag
-        spec[..., self.rows[re], self.cols[re]] += genes[..., re]
-        spec[..., self.rows[self.imag], self.cols[self.imag]] += 1j * genes[..., self.imag]
+        # One scatter into the spectrum's float64 view: a paper population in 14-18 ms
+        # against 25-32 as fancy-indexed complex `+=` (benchmarks/ga_step_overhead.py).
+        # Adding 0.0 turns -0.0 into 0.0 as that `+=` on zeros did, so the spectrum
+        # and the heights are the same to the bit.
+        spec.reshape(lead + (self.ny * self.ncol,)).view(np.float64)[..., self._slot] = genes + 0.0
         if self._herm_r.size:
             spec[..., (-self._herm_r) % self.ny, self._herm_c] = np.conj(
                 spec[..., self._herm_r, self._herm_c])

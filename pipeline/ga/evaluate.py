@@ -6,6 +6,11 @@ fitness on M paired photon batches ``(P, M)``.  Every individual sees the
 same photons (photon ids ``0 .. photons-1`` of `seed`'s counter-based
 stream), so splitting the population into chunks -- across processes
 (`workers`) or Dask tasks -- cannot change any number.
+
+A request can name counts already known (``known``: the GA's screening,
+`pipeline.ga.screen`): the samples on the first photons of the same stream.
+Only the photons after those are traced, and the known counts are added to
+the batches that hold them, so the samples are the whole request's to the bit.
 """
 
 from __future__ import annotations
@@ -19,11 +24,13 @@ log = logging.getLogger(__name__)
 
 
 def evaluate_chunk(scene, x: np.ndarray, y: np.ndarray, zs: np.ndarray, photons: int,
-                   seed: int, batches: int) -> np.ndarray:
-    """Detected photons per batch ``(p, M)`` int64 for heightfields ``zs`` ``(p, ny, nx)``."""
+                   seed: int, batches: int, first: int = 0) -> np.ndarray:
+    """Detected photons per batch ``(p, M)`` int64 for heightfields ``zs`` ``(p, ny, nx)``
+    (of photon ids ``first .. photons-1`` only, `trace_population`'s ``first_photon``)."""
     from pipeline.trace.kernel import trace_population
 
-    result = trace_population(scene, x, y, zs, photons=photons, seed=seed, batches=batches)
+    result = trace_population(scene, x, y, zs, photons=photons, seed=seed, batches=batches,
+                              first_photon=first)
     return np.asarray(result.detected_by_batch, dtype=np.int64)
 
 
@@ -55,17 +62,37 @@ class Evaluator:
         self.y = np.ascontiguousarray(y, dtype=np.float64)
         self.photons, self.batches = int(photons), int(batches)
 
-    def detected(self, zs: np.ndarray, seed: int, photons: int, scene=None) -> np.ndarray:
-        """Detected photons per batch ``(P, M)`` (`scene`: this one instead of the evaluator's)."""
+    def detected(self, zs: np.ndarray, seed: int, photons: int, scene=None,
+                 first: int = 0) -> np.ndarray:
+        """Detected photons per batch ``(P, M)`` (`scene`: this one instead of the evaluator's).
+
+        ``first``: leave out the photons a request for `first` photons traces
+        (`known_batches` says where their counts belong).
+        """
         raise NotImplementedError
 
+    def known_batches(self, first: int, photons: int) -> np.ndarray | None:
+        """The batch of a `photons` request that holds each batch of a `first` request, ``(M,)``.
+
+        Here a request's photons are ids ``0 .. photons-1``, batch j the j-th
+        consecutive group; None when a group of `first` straddles two of
+        `photons` (its counts cannot be placed, and the request is traced whole).
+        """
+        j = np.arange(self.batches)
+        per_first, per_batch = first // self.batches, photons // self.batches
+        lo, hi = (j * per_first) // per_batch, ((j + 1) * per_first - 1) // per_batch
+        return lo if np.array_equal(lo, hi) else None
+
     def samples(self, zs: np.ndarray, seed: int, photons: int | None = None,
-                guides: np.ndarray | None = None) -> np.ndarray:
+                guides: np.ndarray | None = None, known=None) -> np.ndarray:
         """Fitness per batch ``(P, M)``: detected / photons-per-batch.
 
         ``photons`` (default: the evaluator's) must split into the M batches.
         ``guides`` ``(P,)`` mm: each heightfield's light-guide bottom (`[ga] guide`);
         the heightfields with the same guide are traced together.
+        ``known`` ``(first, samples)``: these heightfields' samples ``(P, M)`` of
+        a request for the first `first` photons of `seed`; those photons are
+        not traced again (the samples are the same to the bit).
         """
         zs = np.ascontiguousarray(zs, dtype=np.float64)
         expected = (self.y.size, self.x.size)
@@ -76,7 +103,11 @@ class Evaluator:
             raise ValueError(f"expected photons divisible by batches, got {photons} and {self.batches}")
         if zs.shape[0] == 0:
             return np.zeros((0, self.batches))
-        if guides is None:
+        if known is not None:
+            if guides is not None:
+                raise ValueError("expected no guides with known samples")
+            det = self._with_known(zs, int(seed), photons, *known)
+        elif guides is None:
             det = self.detected(zs, int(seed), photons)
         else:
             from pipeline.ga.guide import scene_with_guide
@@ -87,6 +118,18 @@ class Evaluator:
                 rows = np.flatnonzero(guides == b)
                 det[rows] = self.detected(zs[rows], int(seed), photons, scene_with_guide(self.scene, b))
         return det / (photons // self.batches)
+
+    def _with_known(self, zs, seed: int, photons: int, first: int, samples) -> np.ndarray:
+        """Detected ``(P, M)`` on `photons`, the counts of a `first` request given as its samples."""
+        first = int(first)
+        where = self.known_batches(first, photons) if 0 < first < photons else None
+        if where is None or first % self.batches:
+            return self.detected(zs, seed, photons)
+        # samples are counts / (first // M): integers again, exactly, once rounded
+        counts = np.rint(np.asarray(samples, dtype=np.float64) * (first // self.batches)).astype(np.int64)
+        det = np.asarray(self.detected(zs, seed, photons, first=first), dtype=np.int64)
+        np.add.at(det, (slice(None), where), counts)
+        return det
 
     def close(self) -> None:
         pass
@@ -114,13 +157,13 @@ class LocalEvaluator(Evaluator):
                 self.workers, mp_context=multiprocessing.get_context("spawn"),
                 initializer=_set_threads, initargs=(threads,))
 
-    def detected(self, zs, seed, photons, scene=None):
+    def detected(self, zs, seed, photons, scene=None, first=0):
         scene = self.scene if scene is None else scene
         if self._pool is None:
-            return evaluate_chunk(scene, self.x, self.y, zs, photons, seed, self.batches)
+            return evaluate_chunk(scene, self.x, self.y, zs, photons, seed, self.batches, first)
         chunks = np.array_split(np.arange(zs.shape[0]), self.workers)
         futures = [self._pool.submit(evaluate_chunk, scene, self.x, self.y, zs[c],
-                                     photons, seed, self.batches) for c in chunks if c.size]
+                                     photons, seed, self.batches, first) for c in chunks if c.size]
         return np.concatenate([f.result() for f in futures])
 
     def close(self):
@@ -151,12 +194,12 @@ class DaskEvaluator(Evaluator):
         self.client = Client(address, timeout=CONNECT_TIMEOUT_S if timeout is None else timeout)
         self._scene = self.client.scatter(scene, broadcast=True)
 
-    def detected(self, zs, seed, photons, scene=None):
+    def detected(self, zs, seed, photons, scene=None, first=0):
         threads = sum(self.client.nthreads().values()) or 1
         chunks = [c for c in np.array_split(np.arange(zs.shape[0]), threads) if c.size]
         sc = self._scene if scene is None else scene
         futures = [self.client.submit(evaluate_chunk, sc, self.x, self.y, zs[c],
-                                      photons, seed, self.batches, pure=False)
+                                      photons, seed, self.batches, first, pure=False)
                    for c in chunks]
         return np.concatenate(self.client.gather(futures))
 

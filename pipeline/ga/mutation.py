@@ -29,5 +29,12 @@ def uniform_mutation(genes: np.ndarray, rate: float, size,
     genes = np.asarray(genes, dtype=np.float64)
     size = np.broadcast_to(np.asarray(size, dtype=np.float64), genes.shape)
     hit = rng.random(genes.shape) < rate
-    step = rng.uniform(-size, size)
-    return np.where(hit, genes + step, genes)
+    u = rng.random(genes.shape)[hit]
+    # rng.uniform(-size, size) where a gene mutates, draw for draw and bit for bit
+    # (numpy forms low + (high - low) * u), without its broadcasting path and only
+    # at the hits: a paper population in 12-20 ms against 17-25
+    # (benchmarks/ga_step_overhead.py)
+    bound = size[hit]
+    out = genes.copy()
+    out[hit] += -bound + (bound - -bound) * u
+    return out

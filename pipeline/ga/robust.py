@@ -96,8 +96,14 @@ class RobustEvaluator(Evaluator):
         warp = tm.warp_field(self.settings, design, part.warp_index, seed) if part.warp else None
         return tm.perturb_heights(zs, self.x, self.y, part, design, warp)
 
-    def detected(self, zs, seed, photons, scene=None):
+    def known_batches(self, first: int, photons: int) -> np.ndarray:
+        """Batch m is part m on its own stream: a shorter request's batch m is its first photons."""
+        return np.arange(self.batches)
+
+    def detected(self, zs, seed, photons, scene=None, first=0):
         per_part = photons // self.batches
+        # `first`: each part's first first // M photons, a shorter request's batch of the part
+        skip = first // self.batches
         if per_part < self.inner.batches:
             raise ValueError(f"expected at least {self.inner.batches} photons per part, got {per_part} "
                              f"({photons} photons over {self.batches} parts)")
@@ -111,7 +117,7 @@ class RobustEvaluator(Evaluator):
         out = np.empty((zs.shape[0], self.batches), dtype=np.int64)
         for m, part in enumerate(self.parts(seed)):
             det = self.inner.detected(self.heights(zs, part, seed, design), _seed(seed, KEY_PHOTONS, m),
-                                      per_part, scene)
+                                      per_part, scene, first=skip)
             out[:, m] = np.asarray(det).sum(axis=1)
         return out
 

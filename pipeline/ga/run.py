@@ -341,7 +341,7 @@ def optimize(design, out_dir: str | Path, *, resume: bool = False, workers: int 
             # The GA's screened generations (pipeline/ga/screen.py); generation 0 fills
             # the elites from the whole population, so it is traced in full.
             if ga.screened() and opt.generation >= 0:
-                samples, full, _ = screened_samples(
+                samples, full = screened_samples(
                     evaluator, req.heights, req.seed, req.photons, ga.screen_photons(), opt.carried(),
                     finalist_count(ga.population, ga.finalists))
                 record = opt.tell(samples, reevaluate=reevaluate, full=full)

@@ -16,12 +16,13 @@ screened (`pipeline.ga.run`): on 400 photons the best initial sphere can
 rank below the top ten, and the run then starts from a worse one.
 
 `screened_samples` therefore traces every individual on the first
-``screen * photons`` photons of the generation's stream, then traces the
-carried rows and the best ``finalists * P`` of the others, by the sign-test
-ranking of that screening, on all ``photons``.  Both traces use the
-generation's one seed from photon 0, so the screening's photons are the
-first photons of the full trace: a finalist's full samples are exactly what
-an unscreened generation would have given it, and every comparison the GA
+``screen * photons`` photons of the generation's stream, then the carried
+rows and the best ``finalists * P`` of the others, by the sign-test ranking
+of that screening, on the rest of the ``photons``.  Both traces use the
+generation's one seed, so the screening's photons are the first photons of
+the full request: its counts are added to what the rest gives
+(`Evaluator.samples`' ``known``), and a finalist's full samples are exactly
+what an unscreened generation would have given it.  Every comparison the GA
 makes is between samples on the same photons.  The GA ranks the finalists
 on their full samples ahead of the rest on their screening
 (`GeneticAlgorithm.tell`'s ``full``), which keeps the screening's own order
@@ -70,7 +71,7 @@ def finalists(screening: np.ndarray, carried: int, count: int) -> np.ndarray:
 
 
 def screened_samples(evaluator, heights: np.ndarray, seed: int, photons: int, screen_photons: int,
-                     carried: int, count: int) -> tuple[np.ndarray, np.ndarray, int]:
+                     carried: int, count: int) -> tuple[np.ndarray, np.ndarray]:
     """Fitness samples ``(P, M)`` of a generation traced with screening.
 
     Returns
@@ -79,12 +80,9 @@ def screened_samples(evaluator, heights: np.ndarray, seed: int, photons: int, sc
         The finalists' on all `photons`, the others' on the first `screen_photons`.
     full : (P,) bool
         Which rows hold samples on all `photons`.
-    traced : int
-        Photons traced in all (the screening's and the finalists').
     """
     heights = np.ascontiguousarray(heights, dtype=np.float64)
     samples = evaluator.samples(heights, seed, screen_photons)
     full = finalists(samples, carried, count)
-    samples[full] = evaluator.samples(heights[full], seed, photons)
-    traced = heights.shape[0] * screen_photons + int(full.sum()) * photons
-    return samples, full, traced
+    samples[full] = evaluator.samples(heights[full], seed, photons, known=(screen_photons, samples[full]))
+    return samples, full

@@ -8,13 +8,40 @@ traces, and as numpy expressions that took a seventh of a run.
 
 from __future__ import annotations
 
+import threading
+
 import numpy as np
 from numba import njit, prange
 
 from pipeline.surface_io import Heightfield
 
 
-def heightfield_planes(x: np.ndarray, y: np.ndarray, z: np.ndarray):
+class PlaneScratch(threading.local):
+    """Output arrays of `heightfield_planes`, kept by each thread for its next call.
+
+    A population's planes take 64 bytes a cell: 51 MB for 200 heightfields of
+    64 x 64 nodes.  Fresh arrays that size are handed over by the system page
+    by page as they are first written, which can cost more than the filling
+    itself, every generation (for that population 7.6-12.7 ms fresh against
+    5.7-6.1 ms refilled, three runs of `python benchmarks/ga_step_overhead.py`).  So `trace_population`, which drops the
+    planes once traced, fills these instead.  What `heightfield_planes`
+    returns with a scratch is valid until the same thread's next call with it.
+    """
+
+    def __init__(self):
+        self.arrays = None
+
+    def take(self, n: int, cells: tuple[int, int]):
+        """(planes, cell_min, cell_max) for `n` heightfields of `cells` = (ny-1, nx-1)."""
+        held = self.arrays
+        if held is None or held[0].shape[0] < n or held[0].shape[1:3] != cells:
+            held = self.arrays = (np.empty((n,) + cells + (2, 4)), np.empty((n,) + cells),
+                                  np.empty((n,) + cells))
+        return tuple(a[:n] for a in held)
+
+
+def heightfield_planes(x: np.ndarray, y: np.ndarray, z: np.ndarray,
+                       scratch: PlaneScratch | None = None):
     """Per-cell triangle planes and z-ranges of a heightfield.
 
     Parameters
@@ -22,6 +49,8 @@ def heightfield_planes(x: np.ndarray, y: np.ndarray, z: np.ndarray):
     x : (nx,) float, mm
     y : (ny,) float, mm
     z : (..., ny, nx) float, mm
+    scratch : PlaneScratch, optional
+        Fill its arrays rather than new ones (valid until its next use).
 
     Returns
     -------
@@ -37,9 +66,12 @@ def heightfield_planes(x: np.ndarray, y: np.ndarray, z: np.ndarray):
     lead, (ny, nx) = z.shape[:-2], z.shape[-2:]
     flat = np.ascontiguousarray(z.reshape((-1, ny, nx)))
     n = flat.shape[0]
-    planes = np.empty((n, ny - 1, nx - 1, 2, 4))
-    cmin = np.empty((n, ny - 1, nx - 1))
-    cmax = np.empty((n, ny - 1, nx - 1))
+    if scratch is None:
+        planes = np.empty((n, ny - 1, nx - 1, 2, 4))
+        cmin = np.empty((n, ny - 1, nx - 1))
+        cmax = np.empty((n, ny - 1, nx - 1))
+    else:
+        planes, cmin, cmax = scratch.take(n, (ny - 1, nx - 1))
     if n and ny > 1 and nx > 1:
         _fill_planes(x, y, flat, planes, cmin, cmax)
     cells = (ny - 1, nx - 1)

@@ -31,7 +31,7 @@ from numba import njit, prange
 
 from pipeline.surface_io import Heightfield
 from pipeline.trace.grid import (
-    BLOCK_CELLS, block_bounds, grid_arrays, heightfield_planes, prepare,
+    BLOCK_CELLS, PlaneScratch, block_bounds, grid_arrays, heightfield_planes, prepare,
 )
 from pipeline.trace.batches import batch_ranges
 from pipeline.trace.interaction import (
@@ -393,28 +393,30 @@ def _trace_many(params, xs, ys, lx, ly, wx, wy, bwx, bwy, planes, cmin, cmax, bm
 
 @njit(cache=True, parallel=True)
 def _trace_population(params, xs, ys, lx, ly, wx, wy, bwx, bwy, planes, cmin, cmax, bmin, bmax,
-                      zlo, zhi, key, n, batches, n_codes):
+                      zlo, zhi, key, first, n, batches, n_codes):
+    """Photons ``first .. n-1`` of each heightfield, counted in the `batches` groups of all n."""
     n_ind = planes.shape[0]
-    n_blocks = (n + PHOTONS_PER_TASK - 1) // PHOTONS_PER_TASK
-    outcome = np.empty((n_ind, n), dtype=np.int16)
-    nref = np.empty((n_ind, n), dtype=np.int32)
-    nseg = np.empty((n_ind, n), dtype=np.int32)
+    m = n - first
+    n_blocks = (m + PHOTONS_PER_TASK - 1) // PHOTONS_PER_TASK
+    outcome = np.empty((n_ind, m), dtype=np.int16)
+    nref = np.empty((n_ind, m), dtype=np.int32)
+    nseg = np.empty((n_ind, m), dtype=np.int32)
     no_path = np.empty((0, 3))
     for job in prange(n_ind * n_blocks):
         ind = job // n_blocks
         lo = (job - ind * n_blocks) * PHOTONS_PER_TASK
-        hi = min(n, lo + PHOTONS_PER_TASK)
+        hi = min(m, lo + PHOTONS_PER_TASK)
         trace_block(params, xs, ys, lx, ly, wx, wy, bwx, bwy, planes[ind], cmin[ind], cmax[ind],
-                    bmin[ind], bmax[ind], zlo[ind], zhi[ind], key, lo, hi - lo, outcome[ind, lo:hi],
-                    nref[ind, lo:hi], nseg[ind, lo:hi], no_path)
+                    bmin[ind], bmax[ind], zlo[ind], zhi[ind], key, first + lo, hi - lo,
+                    outcome[ind, lo:hi], nref[ind, lo:hi], nseg[ind, lo:hi], no_path)
     det = np.zeros((n_ind, batches), dtype=np.int64)
     fates = np.zeros((n_ind, n_codes), dtype=np.int64)
     for ind in range(n_ind):
-        for photon in range(n):
-            code = outcome[ind, photon]
+        for k in range(m):
+            code = outcome[ind, k]
             fates[ind, code] += 1
             if code >= DETECTED:
-                det[ind, (photon * batches) // n] += 1
+                det[ind, ((first + k) * batches) // n] += 1
     return det, fates, nseg
 
 
@@ -502,7 +504,7 @@ class PopulationResult:
     fates : (P, DETECTED + n_sensors) int
         Each individual's photons by fate code (`pipeline.trace.interaction`).
     photons : int
-        Photons per individual.
+        Photons traced per individual.
     segments : int
         Segments traced, all individuals together.
     """
@@ -526,8 +528,13 @@ class PopulationResult:
         return np.sqrt(np.maximum(p * (1 - p), 0.0) / self.photons)
 
 
+#: The planes `trace_population` fills, per thread (a Dask worker traces chunks in threads).
+_PLANE_SCRATCH = PlaneScratch()
+
+
 def trace_population(scene: Scene, x: np.ndarray, y: np.ndarray, zs: np.ndarray,
-                     photons: int, seed: int, batches: int = 1) -> PopulationResult:
+                     photons: int, seed: int, batches: int = 1,
+                     first_photon: int = 0) -> PopulationResult:
     """Trace P heightfields on one grid with the same photons (common random numbers).
 
     Parameters
@@ -539,6 +546,11 @@ def trace_population(scene: Scene, x: np.ndarray, y: np.ndarray, zs: np.ndarray,
         Photons per individual; photon ids 0 .. photons-1 of `seed`'s stream.
     batches : int
         Split each individual's photons into this many groups (sign-test samples).
+    first_photon : int
+        Trace only ids ``first_photon .. photons-1`` (those before were traced
+        already), each counted in its batch of all `photons`: added to the
+        counts of the ids before, the batches are those of one whole call.
+        The result's `photons` is the number traced.
     """
     x = np.ascontiguousarray(x, dtype=np.float64)
     y = np.ascontiguousarray(y, dtype=np.float64)
@@ -547,7 +559,9 @@ def trace_population(scene: Scene, x: np.ndarray, y: np.ndarray, zs: np.ndarray,
         raise ValueError(f"expected zs of shape (P, {y.size}, {x.size}), got {zs.shape}")
     if not 1 <= batches <= photons:
         raise ValueError(f"expected 1 <= batches <= photons, got batches={batches}")
-    planes, cmin, cmax = heightfield_planes(x, y, zs)
+    if not 0 <= first_photon < photons:
+        raise ValueError(f"expected 0 <= first_photon < photons, got {first_photon} and {photons}")
+    planes, cmin, cmax = heightfield_planes(x, y, zs, _PLANE_SCRATCH)
     zlo = zs.reshape(zs.shape[0], -1).min(axis=1)
     zhi = zs.reshape(zs.shape[0], -1).max(axis=1)
     if scene.guide is not None and zs.shape[0] and not zlo.min() > scene.guide.top:
@@ -556,7 +570,7 @@ def trace_population(scene: Scene, x: np.ndarray, y: np.ndarray, zs: np.ndarray,
     start = time.perf_counter()
     bmin, bmax = block_bounds(cmin, cmax)
     det, fates, segs = _trace_population(scene.params, *grid_arrays(x, y), planes, cmin, cmax, bmin, bmax,
-                                         zlo, zhi, np.uint64(stream_key(seed)), photons, batches,
-                                         DETECTED + scene.n_sensors)
-    return PopulationResult(det, photons, int(segs.sum(dtype=np.int64)),
+                                         zlo, zhi, np.uint64(stream_key(seed)), first_photon, photons,
+                                         batches, DETECTED + scene.n_sensors)
+    return PopulationResult(det, photons - first_photon, int(segs.sum(dtype=np.int64)),
                             time.perf_counter() - start, fates)

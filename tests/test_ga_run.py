@@ -193,6 +193,13 @@ def test_workers_do_not_change_the_result(tmp_path):
     optimize(design, tmp_path / "one")
     optimize(design, tmp_path / "two", workers=2)
     assert run_files(tmp_path / "one") == run_files(tmp_path / "two")
+    # the screened GA too: its finalists are traced from the photon after the screening's
+    ga = load_design(tiny_design(tmp_path, optimizer="ga", population=20, generations=2, photons=400,
+                                 name="ga.toml"))
+    assert ga.ga.screened()
+    optimize(ga, tmp_path / "ga-one")
+    optimize(ga, tmp_path / "ga-two", workers=2)
+    assert run_files(tmp_path / "ga-one") == run_files(tmp_path / "ga-two")
 
 
 def test_cmaes_runs_and_resumes_bit_identical(tmp_path):

@@ -34,7 +34,9 @@ from pipeline.trace.grid import PlaneScratch, heightfield_planes
 POPULATION, NODES = 200, 64
 
 
-def _complex_add_decode(c: FourierChromosome, genes: np.ndarray) -> np.ndarray:
+def complex_add_decode(c: FourierChromosome, genes: np.ndarray) -> np.ndarray:
+    """The FFT decoding as first written: fancy-indexed complex `+=`, then the Hermitian partners
+    (tests/test_ga_chromosome.py holds `FourierChromosome.decode` to it, bit for bit)."""
     spec = np.zeros(genes.shape[:-1] + (c.ny, c.ncol), dtype=np.complex128)
     re = ~c.imag
     spec[..., c.rows[re], c.cols[re]] += genes[..., re]
@@ -44,7 +46,10 @@ def _complex_add_decode(c: FourierChromosome, genes: np.ndarray) -> np.ndarray:
     return np.fft.irfft2(spec, s=(c.ny, c.nx), norm="forward")
 
 
-def _uniform_mutation(genes, rate, size, rng):
+def rng_uniform_mutation(genes, rate, size, rng):
+    """The mutation as first written: ``rng.uniform(-size, size)`` over every gene
+    (tests/test_ga_operators.py holds `uniform_mutation` to it, draw for draw)."""
+    genes = np.asarray(genes, dtype=np.float64)
     size = np.broadcast_to(np.asarray(size, dtype=np.float64), genes.shape)
     hit = rng.random(genes.shape) < rate
     return np.where(hit, genes + rng.uniform(-size, size), genes)
@@ -78,10 +83,10 @@ def main(argv=None) -> int:
     out = {
         "population": POPULATION, "nodes": NODES, "genes": c.size,
         "decode_ms": _ms(lambda: c.decode(genes), args.repeat),
-        "decode_complex_add_ms": _ms(lambda: _complex_add_decode(c, genes), args.repeat),
+        "decode_complex_add_ms": _ms(lambda: complex_add_decode(c, genes), args.repeat),
         "mutation_ms": _ms(lambda: mutation.uniform_mutation(genes, rate, size, np.random.default_rng(1)),
                            args.repeat),
-        "mutation_rng_uniform_ms": _ms(lambda: _uniform_mutation(genes, rate, size, np.random.default_rng(1)),
+        "mutation_rng_uniform_ms": _ms(lambda: rng_uniform_mutation(genes, rate, size, np.random.default_rng(1)),
                                        args.repeat),
         "planes_scratch_ms": _ms(lambda: heightfield_planes(x, y, zs, scratch), args.repeat),
         "planes_fresh_ms": _ms(lambda: heightfield_planes(x, y, zs), args.repeat),

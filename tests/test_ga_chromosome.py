@@ -8,6 +8,8 @@ from pipeline.ga.bounds import clip_heights, height_floor
 from pipeline.ga.chromosome import FourierChromosome
 from pipeline.ga.population import detector_centre, sphere_radii, sphere_sections
 
+from helpers import benchmark_module
+
 
 def _design(face="x0", center=(40.0, 7.5), height=15.0):
     return design_from_dict({
@@ -88,26 +90,16 @@ def test_initial_spheres_inside_the_box_and_centred_on_the_detector(face, center
     np.testing.assert_allclose(zs[-1], d.box.height, atol=1e-6)
 
 
-def _decode_by_complex_adds(c: FourierChromosome, genes: np.ndarray) -> np.ndarray:
-    """The decoding as first written: fancy-indexed complex `+=`, then the Hermitian partners."""
-    spec = np.zeros(genes.shape[:-1] + (c.ny, c.ncol), dtype=np.complex128)
-    re = ~c.imag
-    spec[..., c.rows[re], c.cols[re]] += genes[..., re]
-    spec[..., c.rows[c.imag], c.cols[c.imag]] += 1j * genes[..., c.imag]
-    if c._herm_r.size:
-        spec[..., (-c._herm_r) % c.ny, c._herm_c] = np.conj(spec[..., c._herm_r, c._herm_c])
-    return np.fft.irfft2(spec, s=(c.ny, c.nx), norm="forward")
-
-
 @pytest.mark.parametrize("nx, ny, modes", [(64, 64, 0), (63, 31, 0), (64, 48, 5), (17, 16, 4), (2, 5, 0)])
 def test_decoding_is_the_complex_assembly_to_the_bit(nx, ny, modes):
     # decode scatters the genes into the spectrum's float view; a run's bytes
     # depend on every height being what the complex additions gave, signed zeros too
+    complex_add_decode = benchmark_module("ga_step_overhead").complex_add_decode
     c = FourierChromosome(nx, ny, modes)
     genes = np.random.default_rng(4).normal(size=(6, c.size))
     genes[0] = 0.0
     genes[1] = -0.0
     genes[2, ::3] = -0.0
-    assert c.decode(genes).tobytes() == _decode_by_complex_adds(c, genes).tobytes()
-    assert c.decode(genes[3]).tobytes() == _decode_by_complex_adds(c, genes[3]).tobytes()
+    assert c.decode(genes).tobytes() == complex_add_decode(c, genes).tobytes()
+    assert c.decode(genes[3]).tobytes() == complex_add_decode(c, genes[3]).tobytes()
     assert c.decode(genes[:0]).shape == (0, ny, nx)

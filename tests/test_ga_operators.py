@@ -7,6 +7,8 @@ import pytest
 
 from pipeline.ga import crossover, mating, mutation, selection, sign_test
 
+from helpers import benchmark_module
+
 
 def test_blend_crossover_swaps_tails_and_blends_alpha():
     m = np.arange(10.0)
@@ -127,10 +129,7 @@ def test_per_gene_mutation_size_decays_with_frequency():
 def test_mutation_steps_are_rng_uniforms_draw_for_draw(size):
     # The steps are formed without rng.uniform's broadcasting path; a run's
     # bytes depend on them being its numbers exactly, in its order of draws.
+    first_form = benchmark_module("ga_step_overhead").rng_uniform_mutation
     genes = np.random.default_rng(3).normal(size=(300, 4))
     out = mutation.uniform_mutation(genes, 0.3, size, np.random.default_rng(7))
-    rng = np.random.default_rng(7)
-    bound = np.broadcast_to(np.asarray(size, dtype=np.float64), genes.shape)
-    hit = rng.random(genes.shape) < 0.3
-    expected = np.where(hit, genes + rng.uniform(-bound, bound), genes)
-    assert out.tobytes() == expected.tobytes()
+    assert out.tobytes() == first_form(genes, 0.3, size, np.random.default_rng(7)).tobytes()

@@ -37,9 +37,6 @@ class CountingEvaluator(LocalEvaluator):
         self.calls.append((int(np.shape(zs)[0]), int(photons) - int(first)))
         return super().detected(zs, seed, photons, scene, first)
 
-    def traced(self) -> int:
-        return sum(rows * photons for rows, photons in self.calls)
-
 
 def _ga_design(tmp_path, **ga):
     design = load_design(tiny_design(tmp_path, kind="isotropic", face="x0", population=20,
@@ -93,7 +90,6 @@ def test_screened_samples_are_the_unscreened_ones_on_their_photons(tmp_path):
     np.testing.assert_array_equal(samples[~full], head[~full])     # the screening's first photons
     # the finalists' first photons are the screening's: traced once
     assert ev.calls == [(9, first), (5, photons - first)]
-    assert ev.traced() == 9 * first + 5 * (photons - first)
     # the finalists beyond the carried rows are the screening's best of the rest
     expected = screen.finalists(head, 2, 3)
     np.testing.assert_array_equal(full, expected)

@@ -122,8 +122,9 @@ class Evaluator:
     def _with_known(self, zs, seed: int, photons: int, first: int, samples) -> np.ndarray:
         """Detected ``(P, M)`` on `photons`, the counts of a `first` request given as its samples."""
         first = int(first)
-        where = self.known_batches(first, photons) if 0 < first < photons else None
-        if where is None or first % self.batches:
+        whole_batches = 0 < first < photons and first % self.batches == 0
+        where = self.known_batches(first, photons) if whole_batches else None
+        if where is None:
             return self.detected(zs, seed, photons)
         # samples are counts / (first // M): integers again, exactly, once rounded
         counts = np.rint(np.asarray(samples, dtype=np.float64) * (first // self.batches)).astype(np.int64)

@@ -42,6 +42,8 @@ GA = ["tests/test_ga_operators.py", "tests/test_ga_noise.py", "tests/test_optimi
 GEOMETRY = ["tests/test_geometry.py", "tests/test_verify.py"]
 VERIFY = ["tests/test_verify.py", "tests/test_verdict.py"]
 CHECK = ["tests/test_run_check.py"]
+#: The screened GA and the known counts it hands the tracer.
+SCREEN = ["tests/test_ga_screen.py", "tests/test_trace_fates.py"]
 MACHINE = ["tests/test_atomic.py", "tests/test_machine_errors.py", "tests/test_cli_main.py"]
 #: CI's regression check of the optimiser alone (the short run against designs/NAME/optimizer.json).
 CHECK_OPTIMIZER = ["check", "designs", "--skip", "trace", "--skip", "part"]
@@ -303,6 +305,10 @@ MUTANTS = [
     M("radial-sensors-in-design-order", "pipeline/ga/portfolio.py",
       "        return order[:RADIAL_SENSORS]", "        return list(range(len(best)))[:RADIAL_SENSORS]",
       ("tests/test_radial.py",), "with many wall sensors the radial runs take the first two, not the best two"),
+    M("radial-scan-cells-not-raced", "pipeline/ga/portfolio.py",
+      "for k, g, o, _ in self.radial_starts if o.startswith(\"scan cell\")]",
+      "for k, g, o, _ in self.radial_starts if False]", ("tests/test_radial.py",),
+      "the radial scan's best cells only start runs: a ridge narrower than a run's first step is lost"),
     M("portfolio-no-radial-refine", "pipeline/ga/portfolio.py",
       "RADIAL_REFINE_SHARE = 0.5\n", "RADIAL_REFINE_SHARE = 0.0\n", ("tests/test_radial.py",),
       "a radial winner is refined in the fine chromosome at once, not first in its profile's genes"),
@@ -402,6 +408,44 @@ MUTANTS = [
       "    if a[\"efficiency\"] - b[\"efficiency\"] <= allowed_shortfall(", "    if True or (",
       ("tests/test_geometry.py",),
       "a part whose face loses more light than verify allows is shaped without saying so"),
+    # ---- the screened GA (`[ga] screen`, the GA's default) and its known counts -----------
+    M("screen-off-by-default", "pipeline/ga/settings.py",
+      "    screen: float = setting(0.1,", "    screen: float = setting(1.0,", tuple(SCREEN),
+      "`--optimizer ga` is the exact GA again: the paper's budget back to 31-55 min"),
+    M("screen-generation-0-screened", "pipeline/ga/run.py",
+      "            if ga.screened() and opt.generation >= 0:", "            if ga.screened():", tuple(SCREEN),
+      "generation 0 screened too: the elites chosen on 200 photons"),
+    M("screen-finalists-keep-the-screening", "pipeline/ga/screen.py",
+      "    samples[full] = evaluator.samples(heights[full], seed, photons, known=(screen_photons, samples[full]))\n",
+      "    pass\n", tuple(SCREEN), "no finalist traced on all photons: the elites judged on the screening"),
+    M("screen-carried-rows-not-final", "pipeline/ga/screen.py",
+      "    full[:carried] = True\n", "    full[:0] = True\n", tuple(SCREEN),
+      "the elites and the challenger traced in full only when the screening ranks them high"),
+    M("screen-tell-ranks-all-together", "pipeline/ga/algorithm.py",
+      "        if full is None:\n            order = sign_test.rank(samples)",
+      "        if True:\n            order = sign_test.rank(samples)", tuple(SCREEN),
+      "a screened generation ranked as one: children on 200 photons compared with finalists on 2,000"),
+    M("known-counts-dropped", "pipeline/ga/evaluate.py",
+      "        np.add.at(det, (slice(None), where), counts)\n", "        pass\n", tuple(SCREEN),
+      "the finalists' screening photons neither traced again nor counted"),
+    M("known-counts-in-batch-zero", "pipeline/ga/evaluate.py",
+      "        return lo if np.array_equal(lo, hi) else None", "        return 0 * lo if np.array_equal(lo, hi) else None",
+      tuple(SCREEN), "known counts placed in the first batch whatever share they are of"),
+    M("known-straddling-batches-placed", "pipeline/ga/evaluate.py",
+      "        return lo if np.array_equal(lo, hi) else None", "        return lo", tuple(SCREEN),
+      "known counts of a batch that straddles two batches of the full request placed in one of them"),
+    M("kernel-first-photon-ignored", "pipeline/trace/kernel.py",
+      "bmin[ind], bmax[ind], zlo[ind], zhi[ind], key, first + lo, hi - lo,",
+      "bmin[ind], bmax[ind], zlo[ind], zhi[ind], key, lo, hi - lo,", tuple(SCREEN),
+      "a population traced from a later photon traces the first photons' ids again"),
+    M("kernel-first-photon-batched-from-zero", "pipeline/trace/kernel.py",
+      "                det[ind, ((first + k) * batches) // n] += 1",
+      "                det[ind, (k * batches) // n] += 1", tuple(SCREEN),
+      "a later photon counted in the batch its position among the traced ones names"),
+    M("decode-signed-zero-kept", "pipeline/ga/chromosome.py",
+      "view(np.float64)[..., self._slot] = genes + 0.0", "view(np.float64)[..., self._slot] = genes",
+      ("tests/test_ga_chromosome.py",),
+      "the one-scatter decode keeps a gene's -0.0, which the complex assembly made 0.0: other bits"),
 ]
 
 

@@ -10,8 +10,9 @@ gives the result's efficiency on its run's 200,000 re-trace photons (the
 same photons for every run of a design: the re-trace seed comes from the
 run's seed), how many coarse runs ended dominated, the final race's winner
 and the seconds.  `--code` runs another checkout's `pipeline` (its root on
-PYTHONPATH) on the same designs: how docs/optimizer.md compares two
-versions of the optimiser ("Dominated coarse runs").
+PYTHONPATH, and the working folder, since `python -m` looks there first) on
+the same designs: how docs/optimizer.md compares two versions of the
+optimiser ("Dominated coarse runs", "Scan cells in the final race").
 """
 
 from __future__ import annotations
@@ -27,14 +28,20 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from design_zoo import FAMILIES, _toml, generate_zoo  # noqa: E402
 
+ROOT = Path(__file__).resolve().parents[1]
+
 
 def run_one(name: str, toml: Path, out: Path, code: str | None) -> dict:
     env = dict(os.environ)
     if code:
+        code = str(Path(code).resolve())
         env["PYTHONPATH"] = code
     t0 = time.time()
-    proc = subprocess.run([sys.executable, "-m", "pipeline", "optimize", str(toml), "--out", str(out / name),
-                           "--quiet"], capture_output=True, text=True, env=env)
+    # `python -m` puts its working folder ahead of PYTHONPATH: run in the code's own root, or a
+    # call from this checkout's root would run this checkout whatever `--code` says
+    proc = subprocess.run([sys.executable, "-m", "pipeline", "optimize", str(toml.resolve()), "--out",
+                           str((out / name).resolve()), "--quiet"], capture_output=True, text=True, env=env,
+                          cwd=code or str(ROOT))
     row = {"name": name, "rc": proc.returncode, "s": round(time.time() - t0, 1)}
     if proc.returncode == 0:
         summary = json.loads((out / name / "surface.json").read_text(encoding="utf-8"))

@@ -202,19 +202,24 @@ def test_the_radial_runs_start_from_the_best_scan_cells_on_distinct_ridges():
     assert opt.phase == "search" and opt.log[-1]["starts"] == pytest.approx([0.9, 0.7, 0.5])
 
 
-def _resonance_cell():
+def _resonance_cell(width=0.1, lifted=False):
     """(Portfolio, target heights, tell) of CELL with 4,000 evaluations on a 16 x 16 grid and a
-    stand-in resonance: light only within 0.1 mm RMS of one radial scan cell, nothing elsewhere."""
+    stand-in resonance: light only within `width` mm RMS of one radial scan cell, nothing elsewhere
+    (`lifted`: of the cell as the portfolio traces it, its least-squares image in the fine
+    chromosome)."""
     design = design_from_dict(CELL, "cell")
     design = design.replace(ga=dataclasses.replace(design.ga, evaluations=4000))
     x, y = _grid(design, 16, 16)
     opt = Portfolio(design, x, y, np.random.default_rng(2))
     cells = radial_scan(design, design.sensors[0], float(opt.limits.floor), 23)
-    target = np.tensordot(cells[4 * 23 + 19], radial_basis(design, design.sensors[0], x, y), axes=1)
+    if lifted:
+        target = opt.heights((cells[4 * 23 + 19] @ opt.radial_lifts[0])[None])[0]
+    else:
+        target = np.tensordot(cells[4 * 23 + 19], radial_basis(design, design.sensors[0], x, y), axes=1)
 
     def tell(o, req):
         msd = np.mean((req.heights - target) ** 2, axis=(1, 2))
-        o.tell(np.repeat((0.9 * np.maximum(1.0 - msd / 0.01, 0.0))[:, None], design.ga.batches, axis=1))
+        o.tell(np.repeat((0.9 * np.maximum(1.0 - msd / width ** 2, 0.0))[:, None], design.ga.batches, axis=1))
     return opt, target, tell
 
 
@@ -231,6 +236,26 @@ def test_the_radial_scan_lands_on_a_narrow_resonance_and_the_result_keeps_it(tmp
     genes, fitness = opt.result()
     assert fitness > 0.85
     assert np.sqrt(np.mean((opt.heights(genes)[0] - target) ** 2)) < 0.05
+
+
+def test_a_scan_cell_on_a_ridge_narrower_than_a_runs_first_step_is_the_result_itself():
+    # light only within 0.01 mm RMS of one scan cell: every radial run from it steps off at its
+    # first generation (RADIAL_LOCAL_STEP, 0.3 mm here), so its mean and best see no light, nor
+    # does the refine from them; the cell, raced in the final race, keeps the resonance the scan
+    # found (and not in the first race: where the refine starts is the runs' to say)
+    opt, target, tell = _resonance_cell(width=0.01, lifted=True)
+    while not opt.stop():
+        tell(opt, opt.ask())
+    first, final = (e for e in opt.log if e["run"] == "race")
+    assert not any(lab.startswith("radial scan") for lab in first["estimates"])
+    assert [lab for lab in final["estimates"] if lab.startswith("radial scan")] == [
+        "radial scan about wall sensor 0: scan cell 1"]
+    assert final["winner"] == "radial scan about wall sensor 0: scan cell 1"
+    runs = [e for e in opt.log if e["run"].startswith("radial profile about wall sensor 0, from scan")]
+    assert runs and all(e["best_noisy"] < 0.5 for e in runs)       # no run held the ridge
+    genes, fitness = opt.result()
+    assert fitness > 0.85
+    assert np.sqrt(np.mean((opt.heights(genes)[0] - target) ** 2)) < 1e-9
 
 
 def test_coarse_runs_far_below_a_directed_beams_leader_end_and_the_refine_takes_their_budget():

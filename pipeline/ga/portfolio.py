@@ -170,7 +170,8 @@ RADIAL_SCAN_SHARE = 0.5
 #: the scan's sits at the top edge: with real mirrors the best can lie above it), step
 #: RADIAL_FIT_STEP of the height on each gene; then from each of the RADIAL_SCAN_STARTS
 #: best scan cells of the sensor, each more than RADIAL_SCAN_GAP grid steps from a better
-#: one (another ridge), step RADIAL_LOCAL_STEP.
+#: one (another ridge), step RADIAL_LOCAL_STEP; those cells race in the final race too
+#: (`_scan_cells`).
 RADIAL_SCAN_STARTS = 3
 RADIAL_SCAN_GAP = 2
 RADIAL_LOCAL_STEP = 0.02
@@ -888,11 +889,30 @@ class Portfolio:
         elif self.phase == "refine":
             lead = self.race_leader
             refined = self.cand_genes[self.refine_first:]
+            cells, cell_labels = self._scan_cells()
             planes, plane_labels = self._final_planes()
-            self.cand_genes = np.concatenate([refined, self.race_genes[lead][None], planes])
+            self.cand_genes = np.concatenate([refined, self.race_genes[lead][None], cells, planes])
             self.cand_labels = (self.cand_labels[self.refine_first:]
-                                + [self.race_labels[lead]] + plane_labels)
+                                + [self.race_labels[lead]] + cell_labels + plane_labels)
             self._start_race("final")
+
+    def _scan_cells(self) -> tuple[np.ndarray, list[str]]:
+        """The radial scans' chosen cells (the radial runs' starts), fine genes, for the final race.
+
+        A directed beam's ridge can be narrower than a radial run's first
+        step: then the run's mean and best lie below the cell it started
+        from, and what the scan found is lost (zoo seed 18's
+        parallel-wall-0: a cell at 0.97 beside runs that ended at 0.86-0.90).
+        In the final race, not the first, so that they never choose where
+        the refine starts: a cell's vertex is held at the sensor's top edge,
+        and with real mirrors a run that has freed it is the better start
+        (docs/optimizer.md, "Scan cells in the final race").
+        """
+        picked = [(k, g, o) for k, g, o, _ in self.radial_starts if o.startswith("scan cell")]
+        genes = np.zeros((len(picked), self.fine.size + self.extra))
+        for row, (k, profile, _) in enumerate(picked):
+            genes[row, :self.fine.size] = np.asarray(profile, dtype=np.float64) @ self.radial_lifts[k]
+        return genes, [f"radial scan about wall sensor {k}: {o}" for k, _, o in picked]
 
     def _final_planes(self) -> tuple[np.ndarray, list[str]]:
         """The final race's planes: the scan's best and each wall sensor's top edge.

@@ -73,10 +73,11 @@ def standin_tell(design, target, scale: float = 100.0, top: float = 0.5):
 
 
 def assert_restored_portfolio_asks_the_same(design, x, y, inside, rng_seed: int = 3, steps: int = 6,
-                                            tell=None):
+                                            tell=None, output=None):
     """Run a Portfolio until `inside(opt)`, checkpoint it, and check the restored twin asks the same.
 
-    The tracer's stand-in is `tell` (default: `standin_tell`, best at a 9 mm plane).
+    The tracer's stand-in is `tell` (default: `standin_tell`, best at a 9 mm plane); `output`:
+    the portfolio's output grid.
     """
     import numpy as np
 
@@ -84,14 +85,14 @@ def assert_restored_portfolio_asks_the_same(design, x, y, inside, rng_seed: int 
 
     tell = tell or standin_tell(design, 9.0)
 
-    opt = Portfolio(design, x, y, np.random.default_rng(rng_seed))
+    opt = Portfolio(design, x, y, np.random.default_rng(rng_seed), output)
     while not inside(opt):
         assert not opt.stop()
         tell(opt, opt.ask())
     arrays, meta = opt.state()
-    twin = Portfolio.restore(design, x, y, arrays, meta)
+    twin = Portfolio.restore(design, x, y, arrays, meta, output)
     for _ in range(steps):
         a, b = opt.ask(), twin.ask()
-        assert np.array_equal(a.heights, b.heights) and (a.photons, a.seed) == (b.photons, b.seed)
+        assert np.array_equal(a.heights, b.heights) and (a.photons, a.seed, a.grid) == (b.photons, b.seed, b.grid)
         tell(opt, a)
         tell(twin, b)

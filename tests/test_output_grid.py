@@ -7,6 +7,7 @@ import dataclasses
 import json
 
 import numpy as np
+import pytest
 
 from pipeline.design import design_from_dict
 from pipeline.ga import checkpoint
@@ -86,3 +87,79 @@ def test_the_written_result_is_the_optimisers_surface_sampled_finer_and_its_clai
     assert summary["efficiency"] == res.efficiency == again.detected[0] / 4000
     # the initial best stays on the optimiser's grid (what the optimiser traced)
     assert load_surface(tmp_path / "out" / "initial.npz", 100.0, 80.0, 15.0).z.shape == (103, 128)
+
+
+def _two_grid_cell():
+    """CELL with 2,000 evaluations on a 16 x 16 grid, its output grid 31 x 31, and a stand-in
+    tracer whose light depends on the grid: on the optimiser's, the best surface is a 9 mm plane;
+    on the output grid, the plane at the sensor's top edge (10.5 mm)."""
+    design = design_from_dict(CELL, "cell")
+    design = design.replace(ga=dataclasses.replace(design.ga, evaluations=2000))
+    x, y = np.linspace(0.0, 100.0, 16), np.linspace(0.0, 80.0, 16)
+    xo, yo = np.linspace(0.0, 100.0, 31), np.linspace(0.0, 80.0, 31)
+    asked = []
+
+    def tell(o, req):
+        asked.append((o.phase, req.grid, req.heights.shape[1:]))
+        best = 10.5 if req.grid == "output" else 9.0
+        score = 0.5 - np.mean((req.heights - best) ** 2, axis=(1, 2)) / 100.0
+        o.tell(np.repeat(score[:, None], design.ga.batches, axis=1))
+    return design, (x, y), (xo, yo), tell, asked
+
+
+def test_the_final_race_ranks_the_candidates_on_the_output_grid_and_nothing_else_does():
+    # what is written, shaped and verified is the surface on the output grid, where a directed
+    # beam's resonance can sit elsewhere than on the optimiser's facets (zoo seed 18's
+    # parallel-wall-1: a scan cell 0.9331 on the optimiser's grid, 0.9615 on the output grid,
+    # beside a refined profile 0.9398 and 0.9494): the final race traces there, every phase
+    # before it on the optimiser's grid
+    from pipeline.ga.portfolio import Portfolio
+
+    design, (x, y), (xo, yo), tell, asked = _two_grid_cell()
+    results = {}
+    for output in (None, (xo, yo)):
+        opt = Portfolio(design, x, y, np.random.default_rng(4), output)
+        asked.clear()
+        while not opt.stop():
+            tell(opt, opt.ask())
+        genes, fitness = opt.result()
+        results[output is None] = float(np.median(opt.heights(genes)))
+        final = [a for a in asked if a[0] == "final"]
+        before = [a for a in asked if a[0] != "final"]
+        assert final and before
+        assert all(g == "search" and shape == (16, 16) for _, g, shape in before)
+        if output is None:
+            assert all(g == "search" and shape == (16, 16) for _, g, shape in final)
+        else:
+            assert all(g == "output" and shape == (31, 31) for _, g, shape in final)
+            assert fitness == pytest.approx(0.5, abs=1e-6)        # its estimate is the output grid's
+    assert results[True] == pytest.approx(9.0, abs=0.3)             # the optimiser's grid's best
+    assert results[False] == pytest.approx(10.5, abs=1e-6)          # the output grid's: the top-edge plane
+
+
+def test_a_portfolio_restored_in_its_final_race_asks_on_the_output_grid_as_the_original():
+    from ga_helpers import assert_restored_portfolio_asks_the_same
+
+    design, (x, y), output, tell, _ = _two_grid_cell()
+    assert_restored_portfolio_asks_the_same(design, x, y, lambda o: o.phase == "final", rng_seed=4,
+                                            steps=1, tell=tell, output=output)
+
+
+def test_an_evaluator_on_the_output_grid_traces_as_one_built_there_and_so_does_the_robust_one():
+    from pipeline.ga.evaluate import make_evaluator
+    from pipeline.ga.robust import make_robust_evaluator
+
+    design = design_from_dict(CELL, "cell")
+    (x, y), (xo, yo) = grid_axes(design), output_axes(design)
+    z = FabricationLimits.from_design(design, xo, yo).project(np.full((2, yo.size, xo.size), 12.0))
+    z[1] -= 0.01 * xo[None, :]
+    scene = Scene.from_design(design)
+    with make_evaluator(scene, x, y, 400, 5) as ev:
+        twin = ev.on_grid(xo, yo)
+        assert (ev.x.size, twin.x.size) == (128, 255)
+        with make_evaluator(scene, xo, yo, 400, 5) as there:
+            assert np.array_equal(twin.samples(z, 7), there.samples(z, 7))
+    with make_robust_evaluator(design, x, y) as ev:
+        twin = ev.on_grid(xo, yo)
+        with make_robust_evaluator(design, xo, yo) as there:
+            assert np.array_equal(twin.samples(z, 7, 2000), there.samples(z, 7, 2000))

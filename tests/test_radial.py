@@ -258,6 +258,31 @@ def test_a_scan_cell_on_a_ridge_narrower_than_a_runs_first_step_is_the_result_it
     assert np.sqrt(np.mean((opt.heights(genes)[0] - target) ** 2)) < 1e-9
 
 
+def test_a_refine_run_that_never_reaches_its_starts_fitness_leaves_the_start_to_the_next():
+    # light only within 0.1 mm RMS of one scan cell: the first race's winner is on the ridge
+    # (0.90), the radial refine's 3 % step falls off it (its best 0.08) and its mean is 0.8 mm
+    # away.  Handed on, that mean started every later run off the ridge (each saw no light);
+    # kept, every refine run starts on the ridge, a fine run that kept its start halves the
+    # step and hands over to a radial one
+    from pipeline.ga.portfolio import REFINE_STEP
+
+    opt, target, tell = _resonance_cell(width=0.1, lifted=True)
+    starts = []
+    while not opt.stop():
+        if opt.phase == "refine" and opt.es is None:
+            starts.append(float(np.sqrt(np.mean((opt.heights(opt.refine_start)[0] - target) ** 2))))
+        tell(opt, opt.ask())
+    refine = [e for e in opt.log if e["phase"] == "refine"]
+    assert refine[0]["run"] == "refine 1: radial profile about wall sensor 0"
+    assert refine[0]["best_noisy"] < 0.5 and refine[0]["kept_start"]
+    assert len(starts) == len(refine) >= 3 and max(starts) < 0.01, starts
+    fine_kept = [k for k, e in enumerate(refine[:-1]) if e.get("kept_start") and ": radial" not in e["run"]]
+    assert fine_kept and all(": radial profile" in refine[k + 1]["run"] for k in fine_kept)
+    assert opt.refine_step < REFINE_STEP
+    genes, fitness = opt.result()
+    assert fitness > 0.85
+
+
 def test_coarse_runs_far_below_a_directed_beams_leader_end_and_the_refine_takes_their_budget():
     # the radial scan finds the resonance (0.9); the coarse runs after the radial ones (wide
     # runs from the best, population 18) see no light at all: each ends after

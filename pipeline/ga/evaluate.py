@@ -15,6 +15,7 @@ the batches that hold them, so the samples are the whole request's to the bit.
 
 from __future__ import annotations
 
+import copy
 import logging
 import os
 
@@ -70,6 +71,18 @@ class Evaluator:
         (`known_batches` says where their counts belong).
         """
         raise NotImplementedError
+
+    def on_grid(self, x, y) -> "Evaluator":
+        """This evaluator on another grid: the same scene, photons, batches, workers or cluster.
+
+        A shallow copy that shares the pool or client: close the original,
+        not the copy.  The portfolio's final race traces a directed beam's
+        candidates on the grid its result is written on (`Request.grid`).
+        """
+        twin = copy.copy(self)
+        twin.x = np.ascontiguousarray(x, dtype=np.float64)
+        twin.y = np.ascontiguousarray(y, dtype=np.float64)
+        return twin
 
     def known_batches(self, first: int, photons: int) -> np.ndarray | None:
         """The batch of a `photons` request that holds each batch of a `first` request, ``(M,)``.

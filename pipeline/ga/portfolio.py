@@ -35,7 +35,10 @@ measured on the generated zoo (benchmarks/design_zoo.py, docs/results.md).
    on fresh photons (`race.py`); the winner is refined.
 6. **Refine.**  CMA-ES in the fine chromosome (degree < `surface.modes` per
    axis), from the winner embedded exactly, with a small step, the higher
-   orders smaller still; a run that ends early hands its mean to a new one.
+   orders smaller still; a run that ends early hands its mean to a new one
+   (for directed light, only a run that reached its start's fitness: one that
+   did not leaves the start to the next run, a radial one where the start is
+   a radial profile, and a fine run's step halves: `REFINE_FAIL_SHRINK`).
    For diffuse light the first refine run searches the middle chromosome
    (degree < 4 per axis) with a larger step, then the fine runs follow.
 7. **Final race.**  The refined mean and best, the first race's winner and
@@ -44,7 +47,9 @@ measured on the generated zoo (benchmarks/design_zoo.py, docs/results.md).
    is kept unless a challenger beats it (an undecided leader first races it
    alone for up to `FINAL_DUEL_ROUNDS` more rounds), and the winner is the result,
    and its race estimate (photons that did not choose it) is the selection
-   fitness reported.
+   fitness reported.  Where the result is written on a finer grid than the
+   optimiser's (`output`: a directed beam on a wall sensor), the final race
+   traces every candidate there, the surface that is shaped and verified.
 
 Every candidate goes through the fabrication limits (`fabrication.py`): heights
 clipped into the buildable range, slope and curvature scored, so what is
@@ -192,6 +197,15 @@ RADIAL_MATCH_RMS = 1e-6
 REFINE_STEP = 0.002
 REFINE_ORDER_SHRINK = 0.5
 REFINE_RUNS = 8
+#: Directed light: a refine run none of whose samples reached its start's fitness (its best
+#: below the start's race estimate, or below the best of the run that handed it on) has fallen
+#: off a resonance narrower than its step, and its mean is further off still: the next run
+#: starts from the same start, in the start's radial profile where it is one (after a fine
+#: run), and a fine run's step is this fraction of the last (at least twice END_STEP).  Handed
+#: on regardless, such means led the refine off the ridge run after run (zoo seed 21's
+#: parallel-wall-2: 0.92, then 0.84, 0.76, 0.80; docs/optimizer.md, "Refine runs keep a start
+#: they could not beat").
+REFINE_FAIL_SHRINK = 0.5
 #: Distinct starts: two screened surfaces closer than this (RMS, fraction of the height)
 #: are one start.
 DISTINCT_RMS = 0.05
@@ -231,12 +245,15 @@ class Request:
     """What the driver traces next: heightfields ``(P, ny, nx)`` on `photons` photons of `seed`.
 
     `guides` ``(P,)``, mm: with ``[ga] guide``, each surface's light-guide bottom.
+    `grid`: "search", the optimiser's grid (the evaluator's); "output", the grid
+    the result is written on (the portfolio's `output`, for its final race).
     """
 
     heights: np.ndarray
     photons: int
     seed: int
     guides: np.ndarray | None = None
+    grid: str = "search"
 
 
 def _seed(seed: int, *key: int) -> int:
@@ -274,8 +291,11 @@ class Portfolio:
 
     kind = "portfolio"
 
-    def __init__(self, design, x, y, rng: np.random.Generator):
+    def __init__(self, design, x, y, rng: np.random.Generator, output=None):
         self.design = design
+        # the grid the result is written on, when it is not (x, y): the final race traces there
+        self.output = None if output is None else tuple(np.asarray(a, dtype=np.float64) for a in output)
+        self._output_decoder = None if output is None else self.on_grid(*self.output)
         ga, surface = design.ga, design.surface
         self.limits = FabricationLimits.from_design(design, x, y)
         self.height = float(design.box.height)
@@ -331,6 +351,8 @@ class Portfolio:
         self.radial_starts: list = []        # [wall sensor, profile genes, origin, step] per radial run
         self.radial_runs = 0
         self.refine_step = self._refine_step()
+        self.refine_start_fitness = float("nan")   # the start's race estimate, or its run's best
+        self.refine_retry = False            # the last fine run kept its start: the next is radial
         self.refine_first = 0                # first refine candidate in cand_genes
         self.log: list[dict] = []            # one entry per finished run or race
         self.es: CMASearch | None = None
@@ -342,7 +364,8 @@ class Portfolio:
     META = ("generation", "evaluations", "phase", "best_fitness", "initial_fitness", "screen_names",
             "starts", "screened_best", "plane_fitness", "plane_pass", "runs", "refine_runs", "radial_runs",
             "radial_order", "radial_scanned", "radial_starts", "run_meta", "cand_labels", "race_photons",
-            "race_labels", "race_leader", "refine_step", "refine_first", "log")
+            "race_labels", "race_leader", "refine_step", "refine_start_fitness", "refine_retry",
+            "refine_first", "log")
 
     # ---- genes and heights ------------------------------------------------------
 
@@ -430,6 +453,11 @@ class Portfolio:
             self._pending = {"genes": genes, "ok": np.ones(len(genes), bool),
                              "violation": np.zeros(len(genes)), "fine": True,
                              "photons": self.race_photons}
+            if self.phase == "final" and self._output_decoder is not None:
+                # what is written and shaped is the surface on the output grid, and a directed
+                # beam's resonance moves with the facets: the final race ranks that surface
+                return Request(self._output_decoder.heights(genes), self.race_photons, fresh,
+                               self.guide_bottom(genes), grid="output")
             return Request(self.heights(genes), self.race_photons, fresh, self.guide_bottom(genes))
         raise RuntimeError("the optimiser has finished: nothing to ask")
 
@@ -604,7 +632,8 @@ class Portfolio:
             self.refine_runs += 1
             label = f"refine {self.refine_runs}: middle chromosome, step {MIDDLE_STEP:g} H, population {pop}"
             kind = "middle"
-        elif self.phase == "refine" and self.refine_runs == 0 and (profile := self._start_profile()) is not None:
+        elif (self.phase == "refine" and (self.refine_runs == 0 or self.refine_retry)
+              and (profile := self._start_profile()) is not None):
             sensor, start = profile
             self.es = CMASearch(start, RADIAL_FIT_STEP * H)
             self.refine_runs += 1
@@ -866,15 +895,25 @@ class Portfolio:
         one, which starts afresh (step and covariance) from there.
         """
         meta = self.run_meta
+        kept = False
         if self.phase == "refine":
-            self.refine_start = self._lift(self.es.mean)
+            kept = not self.diffuse and meta["best"] < self.refine_start_fitness
+            self.refine_retry = kept and meta["kind"] == "full"
+            if not kept:
+                self.refine_start = self._lift(self.es.mean)
+                self.refine_start_fitness = meta["best"]
+            elif meta["kind"] == "full":
+                self.refine_step = max(self.refine_step * REFINE_FAIL_SHRINK, 2 * END_STEP)
         for genes in (self._lift(self.es.mean), np.asarray(meta["best_genes"])):
             g = genes if fine else self._to_fine(genes)
             self.cand_genes = np.concatenate([self.cand_genes, g[None]])
         self.cand_labels += [f"{meta['label']}: mean", f"{meta['label']}: best"]
-        self.log.append({"phase": self.phase, "run": meta["label"], "ended": why,
-                         "evaluations": self.evaluations - meta["start_evaluations"],
-                         "best_noisy": meta["best"], "last_photons": meta["photons"]})
+        entry = {"phase": self.phase, "run": meta["label"], "ended": why,
+                 "evaluations": self.evaluations - meta["start_evaluations"],
+                 "best_noisy": meta["best"], "last_photons": meta["photons"]}
+        if kept:
+            entry["kept_start"] = True      # the next refine run starts where this one did
+        self.log.append(entry)
         self.es = None
 
     def _next_phase(self) -> None:
@@ -988,6 +1027,7 @@ class Portfolio:
             self.race_labels = list(self.cand_labels)
             self.race_leader = lead
             self.refine_start, self.refine_step = self.cand_genes[lead].copy(), self._refine_step()
+            self.refine_start_fitness = float(est[lead])
             self.refine_first = len(self.cand_genes)
             self.phase = "refine"
             if self.evaluations >= self._phase_end(SEARCH_SHARE + REFINE_SHARE):
@@ -1041,10 +1081,10 @@ class Portfolio:
         return arrays, json.loads(json.dumps(meta))
 
     @classmethod
-    def restore(cls, design, x, y, arrays: dict, meta: dict) -> "Portfolio":
+    def restore(cls, design, x, y, arrays: dict, meta: dict, output=None) -> "Portfolio":
         bitgen = getattr(np.random, meta["rng"]["bit_generator"])()
         bitgen.state = meta["rng"]
-        opt = cls(design, x, y, np.random.Generator(bitgen))
+        opt = cls(design, x, y, np.random.Generator(bitgen), output)
         for key in cls.ARRAYS:
             setattr(opt, key, np.array(arrays[key], dtype=np.float64))
         for key in cls.META:

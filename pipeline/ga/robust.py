@@ -85,6 +85,12 @@ class RobustEvaluator(Evaluator):
         self.design, self.inner = design, inner
         self.settings = tolerance_settings(design)
 
+    def on_grid(self, x, y) -> "RobustEvaluator":
+        """On another grid, its inner evaluator too (the warp and tilts are drawn on the grid)."""
+        twin = super().on_grid(x, y)
+        twin.inner = self.inner.on_grid(x, y)
+        return twin
+
     def parts(self, seed: int) -> list[tm.Perturbation]:
         """The request's M random parts (a pure function of its seed)."""
         return [robust_part(p, self.settings) for p in tm.random_parts(self.settings, self.batches, seed)]

@@ -217,7 +217,7 @@ def _new_optimizer(design):
     ga = design.ga
     rng = np.random.default_rng(np.random.SeedSequence(ga.seed, spawn_key=(0,)))
     if ga.optimizer == "portfolio":
-        return Portfolio(design, *grid_axes(design), rng)
+        return Portfolio(design, *grid_axes(design), rng, _output_grid(design))
     problem = Problem.from_design(design)
     genes = problem.initial_genes(ga.population)
     if ga.optimizer == "cmaes":
@@ -229,9 +229,14 @@ def _new_optimizer(design):
     return GenesLoop(GeneticAlgorithm(genes, ga, size, rng), problem)
 
 
+def _output_grid(design):
+    """The result's grid when it is not the optimiser's (`output_axes`), else None."""
+    return output_axes(design) if output_refine(design) > 1 else None
+
+
 def _restore(design, arrays, meta):
     if meta["optimizer"] == "portfolio":
-        return Portfolio.restore(design, *grid_axes(design), arrays, meta["state"])
+        return Portfolio.restore(design, *grid_axes(design), arrays, meta["state"], _output_grid(design))
     problem = Problem.from_design(design)
     if meta["optimizer"] == "cmaes":
         from pipeline.ga.cmaes import CMAES
@@ -318,6 +323,10 @@ def optimize(design, out_dir: str | Path, *, resume: bool = False, workers: int 
         except (OSError, TimeoutError) as exc:
             raise InputError("command line", "--scheduler", f"cannot reach {scheduler}: {exc}") from None
 
+    # the portfolio's final race on the result's grid (`Request.grid`)
+    output = _output_grid(design)
+    out_evaluator = evaluator if output is None else evaluator.on_grid(*output)
+
     def reevaluate(zs, seed):
         return evaluator.samples(zs, seed).mean(axis=1)
 
@@ -346,7 +355,8 @@ def optimize(design, out_dir: str | Path, *, resume: bool = False, workers: int 
                     finalist_count(ga.population, ga.finalists))
                 record = opt.tell(samples, reevaluate=reevaluate, full=full)
             else:
-                samples = evaluator.samples(req.heights, req.seed, req.photons, req.guides)
+                on = out_evaluator if getattr(req, "grid", "search") == "output" else evaluator
+                samples = on.samples(req.heights, req.seed, req.photons, req.guides)
                 record = opt.tell(samples, reevaluate=reevaluate)
             seconds = elapsed0 + time.perf_counter() - t0
             history.append(hist_path, record, seconds)

@@ -203,8 +203,8 @@ REFINE_RUNS = 8
 #: starts from the same start, in the start's radial profile where it is one (after a fine
 #: run), and a fine run's step is this fraction of the last (at least twice END_STEP).  Handed
 #: on regardless, such means led the refine off the ridge run after run (zoo seed 21's
-#: parallel-wall-2: 0.92, then 0.84, 0.76, 0.80; docs/optimizer.md, "Refine runs keep a start
-#: they could not beat").
+#: parallel-wall-2: 0.92, then 0.84, 0.76, 0.80; docs/optimizer.md, "The final race on the
+#: output grid; refine runs keep a start they could not beat").
 REFINE_FAIL_SHRINK = 0.5
 #: Distinct starts: two screened surfaces closer than this (RMS, fraction of the height)
 #: are one start.
@@ -287,15 +287,17 @@ class Portfolio:
         The optimiser's grid.
     rng : numpy.random.Generator
         Every operator's randomness (the run's one Generator).
+    output : ((nx',), (ny',)) float, mm, optional
+        The grid the result is written on, when it is not the optimiser's
+        (`settings.output_axes`): the final race traces its candidates there
+        and asks with ``Request.grid = "output"``.
     """
 
     kind = "portfolio"
 
     def __init__(self, design, x, y, rng: np.random.Generator, output=None):
         self.design = design
-        # the grid the result is written on, when it is not (x, y): the final race traces there
-        self.output = None if output is None else tuple(np.asarray(a, dtype=np.float64) for a in output)
-        self._output_decoder = None if output is None else self.on_grid(*self.output)
+        self._output_decoder = None if output is None else self.on_grid(*output)
         ga, surface = design.ga, design.surface
         self.limits = FabricationLimits.from_design(design, x, y)
         self.height = float(design.box.height)

@@ -286,7 +286,9 @@ def optimize(design, out_dir: str | Path, *, resume: bool = False, workers: int 
     on_generation : callable, optional
         Called with each `GenerationRecord` and the run's seconds so far.
     evaluator : Evaluator, optional
-        Use this one instead of building it (tests, notebooks).
+        Use this one instead of building it (tests, notebooks).  For the
+        portfolio on a directed beam and a wall sensor it must also trace the
+        result's finer grid (`Evaluator.on_grid`, which every subclass has).
 
     Raises
     ------

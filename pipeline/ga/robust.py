@@ -86,7 +86,7 @@ class RobustEvaluator(Evaluator):
         self.settings = tolerance_settings(design)
 
     def on_grid(self, x, y) -> "RobustEvaluator":
-        """On another grid, its inner evaluator too (the warp and tilts are drawn on the grid)."""
+        """On another grid, its inner evaluator too (a part's tilts and warp are applied on the grid)."""
         twin = super().on_grid(x, y)
         twin.inner = self.inner.on_grid(x, y)
         return twin

@@ -310,7 +310,7 @@ MUTANTS = [
       "for k, g, o, _ in self.radial_starts if False]", ("tests/test_radial.py",),
       "the radial scan's best cells only start runs: a ridge narrower than a run's first step is lost"),
     M("final-race-on-search-grid", "pipeline/ga/portfolio.py",
-      "            if self.phase == \"final\" and self._output_decoder is not None:",
+      "            if self.phase == \"final\" and self.output_decoder is not None:",
       "            if False:", ("tests/test_output_grid.py",),
       "the final race ranks a directed beam's candidates on the optimiser's facets, not the written surface's"),
     M("robust-on-grid-keeps-inner", "pipeline/ga/robust.py",

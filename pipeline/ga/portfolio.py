@@ -290,14 +290,15 @@ class Portfolio:
     output : ((nx',), (ny',)) float, mm, optional
         The grid the result is written on, when it is not the optimiser's
         (`settings.output_axes`): the final race traces its candidates there
-        and asks with ``Request.grid = "output"``.
+        and asks with ``Request.grid = "output"``; `output_decoder` is this
+        design's portfolio on that grid (its `heights` there), else None.
     """
 
     kind = "portfolio"
 
     def __init__(self, design, x, y, rng: np.random.Generator, output=None):
         self.design = design
-        self._output_decoder = None if output is None else self.on_grid(*output)
+        self.output_decoder = None if output is None else self.on_grid(*output)
         ga, surface = design.ga, design.surface
         self.limits = FabricationLimits.from_design(design, x, y)
         self.height = float(design.box.height)
@@ -455,10 +456,10 @@ class Portfolio:
             self._pending = {"genes": genes, "ok": np.ones(len(genes), bool),
                              "violation": np.zeros(len(genes)), "fine": True,
                              "photons": self.race_photons}
-            if self.phase == "final" and self._output_decoder is not None:
+            if self.phase == "final" and self.output_decoder is not None:
                 # what is written and shaped is the surface on the output grid, and a directed
                 # beam's resonance moves with the facets: the final race ranks that surface
-                return Request(self._output_decoder.heights(genes), self.race_photons, fresh,
+                return Request(self.output_decoder.heights(genes), self.race_photons, fresh,
                                self.guide_bottom(genes), grid="output")
             return Request(self.heights(genes), self.race_photons, fresh, self.guide_bottom(genes))
         raise RuntimeError("the optimiser has finished: nothing to ask")

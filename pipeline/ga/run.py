@@ -357,7 +357,7 @@ def optimize(design, out_dir: str | Path, *, resume: bool = False, workers: int 
                     finalist_count(ga.population, ga.finalists))
                 record = opt.tell(samples, reevaluate=reevaluate, full=full)
             else:
-                on = out_evaluator if getattr(req, "grid", "search") == "output" else evaluator
+                on = out_evaluator if req.grid == "output" else evaluator
                 samples = on.samples(req.heights, req.seed, req.photons, req.guides)
                 record = opt.tell(samples, reevaluate=reevaluate)
             seconds = elapsed0 + time.perf_counter() - t0
@@ -426,9 +426,10 @@ def _finish(design, scene, opt, x, y, out_dir: Path) -> OptimizeResult:
     genes, fitness = opt.result()
     # the result on its output grid (finer than the optimiser's for a directed beam on a wall
     # sensor: `output_axes`), the same surface between the optimiser's nodes
-    if output_refine(design) > 1:
-        xo, yo = output_axes(design)
-        decoder = opt.on_grid(xo, yo)
+    output = _output_grid(design)
+    if output is not None:
+        # only the portfolio has an output grid; its decoder there is the final race's
+        (xo, yo), decoder = output, opt.output_decoder
     else:
         xo, yo, decoder = x, y, opt
     hf = Heightfield(xo.copy(), yo.copy(), decoder.heights(genes).reshape(yo.size, xo.size))

@@ -56,30 +56,21 @@ def flat(d, z):
     return Heightfield.flat(d.box.width, d.box.depth, z, 9, 9)
 
 
-def compare_with_kernel(d, hf, photons):
+def compare_with_kernel(d, hf, photons, folder):
     scene = Scene.from_design(d)
-    g, pp = engine.trace_gdml_photons(d, _trap(d, hf), photons, SEED, workers=cpu_workers())
+    g, pp = engine.trace_gdml_photons(d, engine.write_trap(d, hf, folder / "trap.gdml"), photons, SEED,
+                                      workers=cpu_workers())
     k = trace_heightfield(scene, hf, photons, SEED)
     kb = blocks_of(lambda n, lo: trace_heightfield(scene, hf, n, SEED, first_photon=lo), photons,
                    photons // BLOCKS)
     return g, pp, k, kb
 
 
-_TRAPS = {}
-
-
-def _trap(d, hf):
-    import tempfile
-
-    folder = Path(tempfile.mkdtemp(prefix="g4-test-"))
-    return engine.write_trap(d, hf, folder / "trap.gdml")
-
-
 @pytest.mark.parametrize("name,photons", [("antenna", 20_000), ("arapuca-parallel", 4_000),
                                           ("arapuca-isotropic", 4_000)])
-def test_geant4_agrees_with_the_kernel_on_the_optimised_designs(name, photons):
+def test_geant4_agrees_with_the_kernel_on_the_optimised_designs(name, photons, tmp_path):
     d = design(name)
-    g, pp, k, kb = compare_with_kernel(d, optimised(d), photons)
+    g, pp, k, kb = compare_with_kernel(d, optimised(d), photons, tmp_path)
     assert_agree_sharply(g, pp, k, kb, len(pp["outcome"]) // BLOCKS)
     assert g.escaped == 0 and g.absorbed == 0                  # a closed mirror box
     assert g.detected + g.lost_limit == photons
@@ -88,9 +79,9 @@ def test_geant4_agrees_with_the_kernel_on_the_optimised_designs(name, photons):
         assert g.efficiency > 0.99
 
 
-def test_geant4_agrees_with_the_kernel_on_a_flat_isotropic_cell():
+def test_geant4_agrees_with_the_kernel_on_a_flat_isotropic_cell(tmp_path):
     d = design("arapuca-isotropic")
-    g, pp, k, kb = compare_with_kernel(d, flat(d, 10.5), 4_000)
+    g, pp, k, kb = compare_with_kernel(d, flat(d, 10.5), 4_000, tmp_path)
     assert_agree_sharply(g, pp, k, kb, len(pp["outcome"]) // BLOCKS)
 
 
@@ -132,10 +123,10 @@ def test_geant4_reflectivity_and_sensor_efficiency_as_defined():
         assert g.absorbed == pytest.approx((1 - expected) * n, abs=4 * np.sqrt(n * expected * (1 - expected)))
 
 
-def test_geant4_same_seed_same_result_at_any_worker_count():
+def test_geant4_same_seed_same_result_at_any_worker_count(tmp_path):
     d = _antenna_with(reflectivity={"reflector": 0.8, "walls": 0.8, "window": 0.8})
     hf = optimised(d)
-    gdml = _trap(d, hf)
+    gdml = engine.write_trap(d, hf, tmp_path / "trap.gdml")
     a, pa = engine.trace_gdml_photons(d, gdml, 2_000, 5, workers=1)
     b, pb = engine.trace_gdml_photons(d, gdml, 2_000, 5, workers=2)
     np.testing.assert_array_equal(pa["outcome"], pb["outcome"])

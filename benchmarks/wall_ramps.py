@@ -24,8 +24,10 @@ import sys
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 import numpy as np  # noqa: E402
+from design_zoo import FINAL_SEED  # noqa: E402  (the zoo's final photons)
 
 from pipeline.design import load_design  # noqa: E402
 from pipeline.ga.fabrication import FabricationLimits, sensor_skirts  # noqa: E402
@@ -36,14 +38,15 @@ from pipeline.trace.scene import Scene  # noqa: E402
 #: Skirt slopes as fractions of tan(geometry.max_slope); 1 is the optimiser's own skirt.
 FRACTIONS = (1.0, 0.75, 0.5, 0.3, 0.15)
 HEIGHTS = 25
-FINAL_SEED = 90210
+#: The common photons that choose each fraction's best plane (not the final ones).
+CHOOSE_SEED = 77
 
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("designs", nargs="+")
     ap.add_argument("--choose", type=int, default=20_000, help="photons choosing each fraction's best plane")
-    ap.add_argument("--photons", type=int, default=100_000, help="photons tracing each best (seed 90210)")
+    ap.add_argument("--photons", type=int, default=100_000, help="photons tracing each best (the zoo's final seed)")
     args = ap.parse_args(argv)
     print("| design | skirt slope deg | best plane mm | efficiency | within the limits |")
     print("|---|---|---|---|---|")
@@ -60,7 +63,7 @@ def main(argv=None) -> int:
             ramps = FabricationLimits(limits.x, limits.y, limits.floor, skirts, limits.height,
                                       limits.max_slope, limits.min_radius)
             z = ramps.project(planes)
-            best = int(np.argmax(trace_population(scene, x, y, z, args.choose, 77).efficiency))
+            best = int(np.argmax(trace_population(scene, x, y, z, args.choose, CHOOSE_SEED).efficiency))
             final = trace_population(scene, x, y, z[best:best + 1], args.photons, FINAL_SEED)
             ok = limits.violation(z[best:best + 1])[0] == 0
             print(f"| {design.name} | {math.degrees(math.atan(slope)):.1f} | {heights[best]:.2f} | "

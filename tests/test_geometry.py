@@ -14,7 +14,7 @@ from pipeline.errors import CheckFailed, DesignError
 from pipeline.geometry.features import hole_polygon_area
 from pipeline.geometry.smoothing import (EXACT_FIT_MM, EXACT_FIT_TIGHT_MM, sensor_floors,
                                          smooth_heightfield, solve_spd)
-from pipeline.geometry.stage import build_part, shape
+from pipeline.geometry.stage import build_part, shape, smooth_for_part
 from pipeline.surface_io import Heightfield
 
 W, D, H = 30.0, 24.0, 10.0
@@ -511,6 +511,25 @@ def test_step_of_a_plane_just_below_a_sensor_top_keeps_the_stls_volume(tmp_path)
     info = shape(design, Heightfield(x, y, z), tmp_path, source="plane")
     assert info["smoothing"]["exact"]
     assert abs(info["step"]["volume_vs_stl_rel"]) < 1e-3
+
+
+def test_a_flat_reflector_at_a_wall_sensors_top_edge_exports_its_step(tmp_path):
+    """One flat plane at the sensor's top edge, not projected (a user's flat part; the zoo's
+    plane baseline). Every node lies inside the floor plateau, so nothing was left to fit:
+    the spline fell to z = 0 under the ridge, the sensor floor lifted it back at one wall,
+    and the STEP's clip came out empty: arapuca-parallel's box (SiPM z 4.5-10.5 mm) on a
+    48 x 48 grid lost 61 % of the STL's volume and was refused.
+    """
+    from pipeline.design import load_design
+
+    d = load_design(Path(__file__).parents[1] / "designs" / "arapuca-parallel.toml")
+    d = d.replace(geometry=dataclasses.replace(d.geometry, efficiency_photons=0))
+    hf = Heightfield.flat(d.box.width, d.box.depth, 10.5, 48, 48)
+    info = shape(d, hf, tmp_path, source="flat")
+    assert abs(info["step"]["volume_vs_stl_rel"]) < 1e-3
+    X, Y = np.meshgrid(np.linspace(0, d.box.width, 101), np.linspace(0, d.box.depth, 81))
+    raw = smooth_for_part(d, hf).surface.raw(X, Y)
+    assert np.abs(raw - 10.5).max() < 1e-9                  # the spline is the plane
 
 
 def test_a_face_creased_by_the_floor_is_traced_as_the_part_carries_it():

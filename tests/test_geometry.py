@@ -532,6 +532,37 @@ def test_a_flat_reflector_at_a_wall_sensors_top_edge_exports_its_step(tmp_path):
     assert np.abs(raw - 10.5).max() < 1e-9                  # the spline is the plane
 
 
+def test_the_step_clip_at_the_floor_survives_occs_empty_common(tmp_path, monkeypatch):
+    """OCC's common of the face's prism and the clip box came out empty ("0 solids") on a
+    zoo resonance (seed 31's perfect-mirror parallel-wall-1, its fit dipping 0.07 mm below
+    the floor): the STEP was 81 % short and the part fell back to the 5 um fit. The same
+    empty result, forced here on a dome clipped at the floor, must leave the tight fit's
+    STEP whole: the clip is then built as a cut.
+    """
+    import pipeline.geometry.export_step as es
+    from OCP.BRep import BRep_Builder
+    from OCP.TopoDS import TopoDS_Compound
+
+    real, labels = es._op, []
+
+    def occ_empty_at_the_clip(kind, a, b, label):
+        labels.append(label)
+        if label == "clip below":
+            empty = TopoDS_Compound()
+            BRep_Builder().MakeCompound(empty)
+            return empty
+        return real(kind, a, b, label)
+
+    monkeypatch.setattr(es, "_op", occ_empty_at_the_clip)
+    hf = Heightfield.from_function(W, D, N, N, lambda X, Y: np.clip(
+        6.0 - 0.05 * ((X - 15.0) ** 2 + (Y - 12.0) ** 2), 1.0, H))
+    info = shape(small_design(), hf, tmp_path, source="dome")
+    assert "clip below" in labels
+    assert info["smoothing"]["exact_fit_mm"] == EXACT_FIT_TIGHT_MM
+    assert not info["smoothing"]["exact_fits_refused"]
+    assert abs(info["step"]["volume_vs_stl_rel"]) < 1e-3     # the common's own: -4.8e-4 (chords)
+
+
 def test_a_face_creased_by_the_floor_is_traced_as_the_part_carries_it():
     """A dome clipped at the floor (a zoo window-sensor optimum): the crease runs inside cells.
 

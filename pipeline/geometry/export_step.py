@@ -162,8 +162,19 @@ def build_step_solid(layout: Layout, face, back):
         # the clip plane sits CLIP_GAP below z_lo: where the fit lies *on* the floor plane
         # (a plane result, its skirts raised) a box face coplanar with the spline made the
         # boolean drop a third of the part (xarapuca-cell, plane at 6.97 mm: -32.8 %)
-        column = _op("common", column, _box(-1, W + 1, -1, D + 1, face.z_lo - CLIP_GAP, z_big + 2),
-                     "clip below")
+        clipped = _op("common", column, _box(-1, W + 1, -1, D + 1, face.z_lo - CLIP_GAP, z_big + 2),
+                      "clip below")
+        if len(_solids(clipped)) != 1:
+            # OCC's common of this prism and box can come out empty where the plane cuts the
+            # spline at a shallow angle near the floor (a zoo resonance dipping 0.07 mm below
+            # it: "0 solids", then a STEP 81 % short, and the part fell back to the 5 um
+            # fit); cutting away the region below and above is the same set, and OCC
+            # builds it there
+            clipped = _op("cut", column, [_box(-2, W + 2, -2, D + 2, z_min - 3.0, face.z_lo - CLIP_GAP),
+                                          _box(-2, W + 2, -2, D + 2, z_big + 2, z_big + depth + 3.0)],
+                          "clip below, as a cut")
+            log.info("STEP: OCC's common at the floor clip came out empty; built as a cut")
+        column = clipped
     above = _op("fuse", column, _box(L.outline[0] - 1, L.outline[1] + 1, L.outline[2] - 1,
                                       L.outline[3] + 1, above_wall_bottom(L.flange_bottom, face.z_hi, sampled),
                                       z_big + 1), "above")

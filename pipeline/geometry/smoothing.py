@@ -585,6 +585,14 @@ def _censored_fit(hf: Heightfield, z: np.ndarray, z_lo: float, z_hi: float, floo
     target = np.asarray(target, np.float64).T.ravel()    # the fit's node targets (`rim_targets`)
     top, bottom = top.T.ravel(), bottom.T.ravel()          # the plateaus, in the fit's node order
     censored = top | bottom
+
+    def surface(coef: np.ndarray, lam: float):
+        if floors:
+            coef = _raise_to_floors(coef, ax[0], ay[0], floors, hf, z_lo, z_hi)
+        surf = SmoothSurface(TensorSpline(ax[0], ay[0], coef, ax[1], ay[1]), z_lo, float(z_hi),
+                             tuple(floors), lam)
+        return surf, surf.grid(hf.x, hf.y) - z
+
     if censored.all():
         # One flat plane (every node inside a plateau): with nothing free to fit, the ridge
         # alone set the spline, to z = 0, and only the sensor floors lifted it back to the
@@ -593,12 +601,7 @@ def _censored_fit(hf: Heightfield, z: np.ndarray, z_lo: float, z_hi: float, floo
         # at a wall sensor's top edge (the diffuse optimum) lost 61-80 % of its STEP volume
         # and was refused. The spline is the plane itself (the B-splines sum to one), and
         # every penalty keeps it, so the largest is reported.
-        coef = np.full((ncx, ncy), float(target[0]))
-        if floors:
-            coef = _raise_to_floors(coef, ax[0], ay[0], floors, hf, z_lo, z_hi)
-        spline = TensorSpline(ax[0], ay[0], coef, ax[1], ay[1])
-        surf = SmoothSurface(spline, z_lo, float(z_hi), tuple(floors), float(np.exp(_LOG_LAM_HI)))
-        return surf, surf.grid(hf.x, hf.y) - z
+        return surface(np.full((ncx, ncy), float(target[0])), float(np.exp(_LOG_LAM_HI)))
 
     def fit(lam: float, weight: np.ndarray):
         W = sp.diags(weight)
@@ -633,11 +636,7 @@ def _censored_fit(hf: Heightfield, z: np.ndarray, z_lo: float, z_hi: float, floo
             hi = mid
         if hi - lo < 4 * _LOG_LAM_RESOLUTION:
             break
-    if floors:
-        coef = _raise_to_floors(coef, ax[0], ay[0], floors, hf, z_lo, z_hi)
-    spline = TensorSpline(ax[0], ay[0], coef, ax[1], ay[1])
-    surf = SmoothSurface(spline, z_lo, float(z_hi), tuple(floors), best_lam)
-    return surf, surf.grid(hf.x, hf.y) - z
+    return surface(coef, best_lam)
 
 
 def smooth_heightfield(hf: Heightfield, tolerance: float, z_hi: float,

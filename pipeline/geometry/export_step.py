@@ -169,8 +169,7 @@ def build_step_solid(layout: Layout, face, back):
             # spline at a shallow angle near the floor (a zoo resonance dipping 0.07 mm below
             # it: "0 solids", then a STEP 81 % short, and the part fell back to the 5 um
             # fit); cutting away the region below and above is the same set, and OCC
-            # builds it there
-            # (the prism lies within its spline's coefficients, plus depth: convex hull)
+            # builds it there (the prism lies below its highest coefficient plus depth)
             z_max = max(z_big, float(np.max(face.spline.tck[2]))) + depth
             clipped = _op("cut", column, [_box(-2, W + 2, -2, D + 2, z_min - 3.0, face.z_lo - CLIP_GAP),
                                           _box(-2, W + 2, -2, D + 2, z_big + 2, z_max + 3.0)],

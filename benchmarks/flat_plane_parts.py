@@ -27,12 +27,12 @@ from pipeline.geometry.stage import shape  # noqa: E402
 from pipeline.surface_io import Heightfield  # noqa: E402
 
 
-def sensor_top(design) -> float:
-    """The top edge (z, mm) of the first sensor on a wall."""
+def sensor_top(design) -> float | None:
+    """The top edge (z, mm) of the first sensor on a wall; None without one."""
     for s in design.sensors:
         if s.face != "window":
             return float(s.center[1] + s.size[1] / 2)
-    raise SystemExit(f"{design.name}: no wall sensor, give a height")
+    return None
 
 
 def main(argv=None) -> int:
@@ -46,6 +46,8 @@ def main(argv=None) -> int:
         design = load_design(path)
         design = design.replace(geometry=dataclasses.replace(design.geometry, efficiency_photons=0))
         z = sensor_top(design) if height == "top" else float(height)
+        if z is None:
+            raise SystemExit(f"{path}: no wall sensor, give a height instead of 'top'")
         for n in grids:
             hf = Heightfield.flat(design.box.width, design.box.depth, z, n, n)
             t0 = time.perf_counter()

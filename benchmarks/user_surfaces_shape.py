@@ -27,6 +27,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 import numpy as np  # noqa: E402
 from design_zoo import generate_zoo  # noqa: E402
+from flat_plane_parts import sensor_top  # noqa: E402
 
 from pipeline.design import design_from_dict  # noqa: E402
 from pipeline.errors import CheckFailed, InputError  # noqa: E402
@@ -41,9 +42,9 @@ def user_surfaces(design, n: int) -> dict[str, Heightfield]:
     X, Y = np.meshgrid(x, y)
     u, v = (X - W / 2) / (W / 2), (Y - D / 2) / (D / 2)
     heights = {}
-    tops = [s.center[1] + s.size[1] / 2 for s in design.sensors if s.face != "window"]
-    if tops:
-        heights["flat at the sensor's top edge"] = np.full_like(X, tops[0])
+    top = sensor_top(design)
+    if top is not None:
+        heights["flat at the sensor's top edge"] = np.full_like(X, top)
     heights["flat at 0.6 H"] = np.full_like(X, 0.6 * H)
     heights["tilted 0.3-0.7 H"] = 0.3 * H + 0.4 * H * X / W
     heights["dome"] = np.clip(H - 0.3 * H * (u**2 + v**2), 0.2 * H, H)

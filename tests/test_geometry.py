@@ -36,6 +36,12 @@ def paraboloid(n: int = N, top: float = 9.5, k: float = 0.01) -> Heightfield:
     return Heightfield.from_function(W, D, n, n, lambda X, Y: top - k * ((X - W / 2) ** 2 + (Y - D / 2) ** 2))
 
 
+def floor_creased_dome() -> Heightfield:
+    """A dome clipped at a floor plateau (z = 1 mm), the fit dipping below it at the rim."""
+    return Heightfield.from_function(W, D, N, N, lambda X, Y: np.clip(
+        6.0 - 0.05 * ((X - 15.0) ** 2 + (Y - 12.0) ** 2), 1.0, H))
+
+
 def paraboloid_integral(top: float = 9.5, k: float = 0.01) -> float:
     """Exact integral of the paraboloid over the window, mm^3."""
     return top * W * D - k * (D * W**3 / 12 + W * D**3 / 12)
@@ -554,8 +560,7 @@ def test_the_step_clip_at_the_floor_survives_occs_empty_common(tmp_path, monkeyp
         return real(kind, a, b, label)
 
     monkeypatch.setattr(es, "_op", occ_empty_at_the_clip)
-    hf = Heightfield.from_function(W, D, N, N, lambda X, Y: np.clip(
-        6.0 - 0.05 * ((X - 15.0) ** 2 + (Y - 12.0) ** 2), 1.0, H))
+    hf = floor_creased_dome()
     info = shape(small_design(), hf, tmp_path, source="dome")
     assert "clip below" in labels
     assert info["smoothing"]["exact_fit_mm"] == EXACT_FIT_TIGHT_MM
@@ -572,8 +577,7 @@ def test_a_face_creased_by_the_floor_is_traced_as_the_part_carries_it():
     """
     from pipeline.trace.surface_mesh import heightfield_mesh
 
-    hf = Heightfield.from_function(W, D, N, N, lambda X, Y: np.clip(
-        6.0 - 0.05 * ((X - 15.0) ** 2 + (Y - 12.0) ** 2), 1.0, H))
+    hf = floor_creased_dome()
     part = build_part(small_design(), hf)
     assert part.smoothing.exact
     rng = np.random.default_rng(3)
@@ -603,8 +607,7 @@ def test_the_exact_fit_passes_through_a_floor_plateaus_rim():
     4.9 % more light than its surface (docs/geometry.md).
     """
     from pipeline.geometry.smoothing import RIM_DIP_MM
-    hf = Heightfield.from_function(W, D, N, N, lambda X, Y: np.clip(
-        6.0 - 0.05 * ((X - 15.0) ** 2 + (Y - 12.0) ** 2), 1.0, H))
+    hf = floor_creased_dome()
     res = smooth_heightfield(hf, 0.1, H, (), 1.0, 50.0, 2.0)
     assert res.exact
     on_floor = hf.z <= hf.z.min() + 1e-9

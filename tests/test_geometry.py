@@ -568,6 +568,37 @@ def test_the_step_clip_at_the_floor_survives_occs_empty_common(tmp_path, monkeyp
     assert abs(info["step"]["volume_vs_stl_rel"]) < 1e-3     # the common's own: -4.8e-4 (chords)
 
 
+def test_a_step_boolean_that_occ_leaves_empty_is_built_again_fuzzy(tmp_path, monkeypatch):
+    """OCC's exact common of the face's prism and the floor's clip box, and then its cut,
+    came out other than one solid on a zoo resonance (seed 33's perfect-mirror
+    parallel-wall-1, its fit 0.065 mm below the floor: "0 solids"), and the part fell back
+    to the 5 um fit; with a fuzzy value of 1e-5 mm OCC builds the one solid.  The same
+    failure, forced here on the last common (which has no other way round), must leave the
+    tight fit's STEP whole: every boolean that is not one solid is built again fuzzy.
+    """
+    import pipeline.geometry.export_step as es
+    from OCP.BRep import BRep_Builder
+    from OCP.TopoDS import TopoDS_Compound
+
+    real, calls = es._boolean, []
+
+    def occ_empty_unless_fuzzy(kind, a, b, label, fuzzy):
+        calls.append((label, fuzzy))
+        if label == "part" and fuzzy == 0.0:
+            empty = TopoDS_Compound()
+            BRep_Builder().MakeCompound(empty)
+            return empty
+        return real(kind, a, b, label, fuzzy)
+
+    monkeypatch.setattr(es, "_boolean", occ_empty_unless_fuzzy)
+    info = shape(small_design(), floor_creased_dome(), tmp_path, source="dome")
+    assert ("part", es.FUZZY_RETRIES[0]) in calls
+    assert all(fuzzy == 0.0 for label, fuzzy in calls if label != "part")
+    assert info["smoothing"]["exact_fit_mm"] == EXACT_FIT_TIGHT_MM
+    assert not info["smoothing"]["exact_fits_refused"]
+    assert abs(info["step"]["volume_vs_stl_rel"]) < 1e-3
+
+
 def test_a_face_creased_by_the_floor_is_traced_as_the_part_carries_it():
     """A dome clipped at the floor (a zoo window-sensor optimum): the crease runs inside cells.
 

@@ -26,6 +26,13 @@ log = logging.getLogger(__name__)
 #: STEP's clip planes sit (mm): far above OCC's 1e-7 mm tolerance, far below any
 #: printer's or mill's resolution.
 CLIP_GAP = 1e-3
+#: Fuzzy values (mm) a boolean is built again with where OCC's exact one does not give
+#: one solid: where a clip plane cuts the face's spline at a shallow angle, OCC's exact
+#: common of prism and box came out empty (seed 33's perfect-mirror parallel-wall-1, its
+#: fit 0.065 mm below the floor: "0 solids", and the part fell back to the 5 um fit),
+#: and with 1e-5 mm it is the one solid, of the same volume as with the plane 1 um lower.
+#: Far below CLIP_GAP, the fits' 0.5 um and any printer's resolution.
+FUZZY_RETRIES = (1e-5, 1e-4)
 #: OCP booleans may use every core (they are the slow part of the STEP export).
 _PARALLEL = True
 
@@ -105,6 +112,24 @@ def _prism(surface, x0, x1, y0, y1, dz):
 
 
 def _op(kind: str, a, b, label: str):
+    """The boolean `kind` of a with b (a shape or a list of shapes), meant to give one solid.
+
+    Where OCC's exact boolean does not give one solid, it is built again with
+    each of FUZZY_RETRIES in turn, and the first single solid is kept (else
+    the last result, for the caller's check to name).
+    """
+    shape = _boolean(kind, a, b, label, 0.0)
+    for fuzzy in FUZZY_RETRIES:
+        if len(_solids(shape)) == 1:
+            break
+        log.info("STEP: the %s at %s gave %d solids; built again with a fuzzy value of %g mm",
+                 kind, label, len(_solids(shape)), fuzzy)
+        shape = _boolean(kind, a, b, label, fuzzy)
+    return shape
+
+
+def _boolean(kind: str, a, b, label: str, fuzzy: float):
+    """OCC's boolean `kind` of a with b; `fuzzy` > 0: entities that close (mm) count as touching."""
     from OCP.BRepAlgoAPI import BRepAlgoAPI_Common, BRepAlgoAPI_Cut, BRepAlgoAPI_Fuse
 
     cls = {"fuse": BRepAlgoAPI_Fuse, "common": BRepAlgoAPI_Common, "cut": BRepAlgoAPI_Cut}[kind]
@@ -119,6 +144,8 @@ def _op(kind: str, a, b, label: str):
     op.SetTools(tools)
     op.SetRunParallel(_PARALLEL)
     op.SetUseOBB(True)
+    if fuzzy > 0.0:
+        op.SetFuzzyValue(fuzzy)
     op.Build()
     if not op.IsDone():
         raise CheckFailed(f"geometry: STEP: boolean {kind} failed at {label}")
@@ -165,11 +192,12 @@ def build_step_solid(layout: Layout, face, back):
         clipped = _op("common", column, _box(-1, W + 1, -1, D + 1, face.z_lo - CLIP_GAP, z_big + 2),
                       "clip below")
         if len(_solids(clipped)) != 1:
-            # OCC's common of this prism and box can come out empty where the plane cuts the
-            # spline at a shallow angle near the floor (a zoo resonance dipping 0.07 mm below
-            # it: "0 solids", then a STEP 81 % short, and the part fell back to the 5 um
-            # fit); cutting away the region below and above is the same set, and OCC
-            # builds it there (the prism lies below its highest coefficient plus depth)
+            # OCC's common of this prism and box, exact and fuzzy (`_op`), can come out
+            # empty where the plane cuts the spline at a shallow angle near the floor (a zoo
+            # resonance dipping 0.07 mm below it: "0 solids", then a STEP 81 % short, and
+            # the part fell back to the 5 um fit); cutting away the region below and above
+            # is the same set, and OCC built it there (the prism lies below its highest
+            # coefficient plus depth)
             z_max = max(z_big, float(np.max(face.spline.tck[2]))) + depth
             clipped = _op("cut", column, [_box(-2, W + 2, -2, D + 2, z_min - 3.0, face.z_lo - CLIP_GAP),
                                           _box(-2, W + 2, -2, D + 2, z_big + 2, z_max + 3.0)],

@@ -7,7 +7,8 @@
 `benchmarks/design_zoo.py` never generates (each file's first line says
 how it lies outside): a sensor touching the walls, the window or the wall's
 top, several sensors, a strip 25 times longer than high, a tiny box, a
-diffuse reflector, a dichroic window, a user's own grid.  Each runs
+diffuse reflector, a diffuse or a dichroic window, a light guide, the
+robust objective, a flat-backed part, a user's own grid.  Each runs
 `pipeline run DESIGN --out DIR/NAME --quiet` (optimize, shape, verify,
 report, every default), in turn; then one markdown row per design: the
 optimised surface's efficiency and the best plane's (`versus_best_plane`,

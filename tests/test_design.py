@@ -74,6 +74,7 @@ BAD = {
     "missing required key": (_edit("height = 15.0\n", ""), "box.height"),
     "missing section": (MINIMAL_DESIGN.split("[source]")[0], "source"),
     "missing name": (_edit('name = "test-cell"\n', ""), "name"),
+    "grid too coarse for the default chromosome": (MINIMAL_DESIGN + "\n[surface]\nnx = 3\n", "surface.nx"),
     "not TOML": ("name = \n[box", None),
 }
 

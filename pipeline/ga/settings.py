@@ -83,6 +83,12 @@ class SurfaceSettings:
             s = dataclasses.replace(s, nx=nx, ny=ny)
         if basis == "legendre":
             if modes > min(s.nx, s.ny):
+                if s.modes == 0:
+                    # the user set the grid, not the modes: name the key they wrote
+                    key = "nx" if s.nx < modes else "ny"
+                    return key, (f"{getattr(s, key)} nodes cannot hold the default legendre chromosome "
+                                 f"(degrees 0..{modes - 1}, {modes} nodes a side): set {key} >= {modes}, "
+                                 f"or surface.modes <= {min(s.nx, s.ny)}")
                 return "modes", f"modes = {modes} exceeds the grid ({s.nx} x {s.ny} nodes)"
             if optimizer == "portfolio" and min(s.nx, s.ny) < 3:
                 return "nx", "the portfolio optimiser needs a grid of at least 3 x 3 nodes"

@@ -192,11 +192,10 @@ def build_step_solid(layout: Layout, face, back):
         clipped = _op("common", column, _box(-1, W + 1, -1, D + 1, face.z_lo - CLIP_GAP, z_big + 2),
                       "clip below")
         if len(_solids(clipped)) != 1:
-            # OCC's common of this prism and box, exact and fuzzy (`_op`), can come out
-            # empty where the plane cuts the spline at a shallow angle near the floor (a zoo
-            # resonance dipping 0.07 mm below it: "0 solids", then a STEP 81 % short, and
-            # the part fell back to the 5 um fit); cutting away the region below and above
-            # is the same set, and OCC built it there (the prism lies below its highest
+            # should OCC's common, exact and fuzzy (`_op`), still not be one solid where the
+            # plane cuts the spline at a shallow angle: cutting away the regions below and
+            # above is the same set (seed 31's resonance, dipping 0.07 mm below the floor,
+            # was built so before the fuzzy retry; the prism lies below its highest
             # coefficient plus depth)
             z_max = max(z_big, float(np.max(face.spline.tck[2]))) + depth
             clipped = _op("cut", column, [_box(-2, W + 2, -2, D + 2, z_min - 3.0, face.z_lo - CLIP_GAP),

@@ -422,7 +422,10 @@ def test_ga_clipped_surface_shapes(tmp_path):
     g = design.geometry
     info = shape(design, hf, tmp_path, source="ga-like")
     sm = info["smoothing"]
-    assert sm["departure_rms_mm"] <= g.smoothing_tolerance + 0.05       # wall/sensor raises on top
+    # the walls' and the sensor's raises on top: the face is held to max_slope within min_wall
+    # of each wall (0.159 mm here; 0.143 when only the wall's first cell was, leaving 57
+    # degrees 0.8 mm from the y walls: a knife edge)
+    assert sm["departure_rms_mm"] <= g.smoothing_tolerance + 0.07
     assert sm["departure_max_mm"] <= g.smoothing_max + 0.5
     assert sm["clipped_input_nodes"]["ceiling"] > 0.15
     assert info["genus"] == 4 and info["bodies"] == 1
@@ -435,8 +438,7 @@ def test_ga_clipped_surface_shapes(tmp_path):
     inside = (v[:, 0] > 1e-4) & (v[:, 0] < W - 1e-4) & (v[:, 1] > 1e-4) & (v[:, 1] < D - 1e-4)
     assert v[inside, 2].min() >= hf.z.min() - 1e-5 and v[:, 2][inside].max() <= H + 3.0 + 1e-5
     # the optical face, by rays, against the smoothed surface (clipped to [min z, H])
-    res = smooth_heightfield(hf, g.smoothing_tolerance, H, sensor_floors(design, hf), g.smoothing_max,
-                             g.max_slope)
+    res = smooth_for_part(design, hf)
     rng = np.random.default_rng(2)
     xy = rng.uniform([0, 0], [W, D], size=(3000, 2))
     locs, idx, _ = mesh.ray.intersects_location(np.column_stack([xy, np.full(len(xy), -1.0)]),
@@ -597,6 +599,43 @@ def test_a_step_boolean_that_occ_leaves_empty_is_built_again_fuzzy(tmp_path, mon
     assert info["smoothing"]["exact_fit_mm"] == EXACT_FIT_TIGHT_MM
     assert not info["smoothing"]["exact_fits_refused"]
     assert abs(info["step"]["volume_vs_stl_rel"]) < 1e-3
+
+
+def chamfered_top(ny: int) -> Heightfield:
+    """A user's flat top with a 58-degree chamfer down to the y walls over their last 1.5 mm."""
+    return Heightfield.from_function(W, D, 60, ny, lambda X, Y: 9.5 - 1.6 * np.maximum(
+        0.0, 1.5 - np.minimum(Y, D - Y)))
+
+
+def test_a_face_steep_at_a_wall_on_a_fine_grid_is_held_to_max_slope_within_a_printable_wall():
+    """Where a face rises steeply away from a wall, the lip and the face make a knife edge.
+
+    Smoothing held the face to max_slope only over 60 % of the wall's first cell; on a fine
+    grid that is less than min_wall, and a user's dome on seed 33's lambertian-window-0
+    (56 x 56 nodes, 0.58 mm cells, 57 degrees 0.53 mm from the wall) was refused: "wall
+    0.589 mm thick". Within min_wall of each wall the face must now rise no steeper than
+    max_slope, and the part must build; on a coarse grid, whose first cell covers that, the
+    fit is the one the wall's own raise gave (every committed part unchanged).
+    """
+    m = np.tan(np.radians(50.0))
+    fine = chamfered_top(48)                       # 0.51 mm cells across the y walls
+    near = np.linspace(0.0, 0.8, 41)
+    X, Y = np.meshgrid(np.linspace(1.0, W - 1.0, 29), np.r_[near, D - near])
+
+    def rise_away(surface):
+        gy = surface.spline._nd(np.column_stack([X.ravel(), Y.ravel()]), nu=(0, 1)).reshape(X.shape)
+        return np.where(Y < D / 2, gy, -gy).max()
+
+    held = smooth_heightfield(fine, 0.1, H, (), 1.0, 50.0, 2.0, wall_reach=0.8)
+    assert not held.exact and rise_away(held.surface) <= m * (1 + 1e-9)
+    one_cell = smooth_heightfield(fine, 0.1, H, (), 1.0, 50.0, 2.0)
+    assert rise_away(one_cell.surface) > np.tan(np.radians(53.0))    # the knife edge before
+    part = build_part(small_design(), fine)                            # refused before
+    assert part.info["min_wall_mm"] >= 0.8
+    coarse = chamfered_top(12)                     # 2.2 mm cells: the first covers 0.8 mm
+    a = smooth_heightfield(coarse, 0.1, H, (), 1.0, 50.0, 2.0, wall_reach=0.8).surface.spline.tck[2]
+    b = smooth_heightfield(coarse, 0.1, H, (), 1.0, 50.0, 2.0).surface.spline.tck[2]
+    assert np.array_equal(a, b)
 
 
 def test_a_face_creased_by_the_floor_is_traced_as_the_part_carries_it():

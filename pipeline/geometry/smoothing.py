@@ -332,7 +332,7 @@ def _raise_to_floors(coef: np.ndarray, tx, ty, floors: tuple, hf: Heightfield,
     return coef
 
 
-def _wall_slopes(make, best, hf, z, max_slope_deg: float, floors: tuple):
+def _wall_slopes(make, best, hf, z, max_slope_deg: float, floors: tuple, reach_mm: float = 0.0):
     """Raise the wall rows of coefficients so the face leaves each wall no steeper than the limit.
 
     Where the face rises steeply away from a wall, the lip (flush with the
@@ -344,7 +344,16 @@ def _wall_slopes(make, best, hf, z, max_slope_deg: float, floors: tuple):
     60 % of the cell) makes every row
     no steeper than m there; a row of the along-wall direction is a convex
     combination of rows, so the surface is too.  Nothing changes beyond one
-    grid cell from the wall.  Returns (surface, residuals, largest raise in mm).
+    grid cell from the wall, unless the cells are finer than `reach_mm`
+    (the thinnest printable wall): the knife edge is as thin wherever the
+    face within that distance of the wall is steeper than 53 degrees, and
+    one cell on a fine grid is less (seed 33's zoo box with a user's dome on
+    56 x 56 nodes: 0.58 mm cells, 57 degrees at 0.53 mm from the wall, a
+    0.59 mm wall).  A row still steeper than the limit within `reach_mm` has
+    its coefficients raised, from the last cell within it to the wall, until
+    the derivative's coefficients (whose convex hull bounds the slope) are
+    no steeper (`_reach_rows`).  Returns (surface, residuals, largest raise
+    in mm).
     """
     from scipy.interpolate import BSpline
 
@@ -378,19 +387,66 @@ def _wall_slopes(make, best, hf, z, max_slope_deg: float, floors: tuple):
         c[wall, :] += delta
         return float(delta.max())
 
+    reach_x = [_reach_rows(tx, hf.x, end, reach_mm, m) for end in (0, -1)]
+    reach_y = [_reach_rows(ty, hf.y, end, reach_mm, m) for end in (0, -1)]
+
     def wall_lift(c):
         c = c.copy()
         most = 0.0
         for _ in range(2):  # corners: both walls
             most = max(most, raise_rows(c, dx0, 0), raise_rows(c, dx1, -1))
+            most = max([most] + [r(c) for r in reach_x if r is not None])
             ct = c.T.copy()
             most = max(most, raise_rows(ct, dy0, 0), raise_rows(ct, dy1, -1))
+            most = max([most] + [r(ct) for r in reach_y if r is not None])
             c = ct.T.copy()
         lift["max"] = max(lift["max"], most)
         return c
 
     surf, res = make(best.smoothing_factor, raise_floors=bool(floors), wall_lift=wall_lift)
     return surf, res, lift["max"]
+
+
+def _reach_rows(t, nodes: np.ndarray, end: int, reach_mm: float, m: float):
+    """raise(c) -> mm for the wall at `end` of one axis, or None where one cell covers reach_mm.
+
+    c: (n_across, n_along), the coefficients across this wall in its rows.
+    Rows whose slope, rising away from the wall, exceeds m anywhere from 60 %
+    of the first cell (where the wall's own raise stops looking) to reach_mm
+    from the wall are swept: for i from the last cell starting within reach,
+    down to the wall, c_i = max(c_i, c_{i+1} - m (t_{i+4} - t_{i+1}) / 3), so
+    every derivative coefficient there, hence the slope, is at most m.  Other
+    rows, and every row on a grid whose first cell covers reach, are left as
+    they are.  Returns the largest raise.
+    """
+    from scipy.interpolate import BSpline
+
+    span = abs(nodes[1] - nodes[0]) if end == 0 else abs(nodes[-1] - nodes[-2])
+    if len(t) - len(nodes) != 6 or reach_mm <= 0.6 * span:   # not a clamped cubic, or one cell covers it
+        return None
+    # the wall at index 0, distances from it increasing (the far wall mirrored)
+    tw = t - t[0] if end == 0 else (t[-1] - t)[::-1]
+    cells = int(np.searchsorted(np.unique(tw), reach_mm, side="left"))   # cells starting within reach
+    last = min(cells + 1, len(tw) - 6)            # derivative coefficients 0..last shape those cells
+    pts = np.linspace(0.6 * span, reach_mm, 25)
+    n = len(tw) - 4
+    eye = np.eye(n)
+    d = np.stack([BSpline(tw, eye[i], 3).derivative(1)(pts) for i in range(n)], 1)   # (samples, n)
+    gap = m * (tw[4:4 + last + 1] - tw[1:1 + last + 1]) / 3.0        # c_{i+1} - c_i allowed, i = 0..last
+
+    def raise_(c):
+        cw = c if end == 0 else c[::-1]
+        steep = (d @ cw).max(axis=0) > m              # (n_along,): rows too steep within reach
+        if not steep.any():
+            return 0.0
+        before = cw[:, steep].copy()
+        rows = before.copy()
+        for i in range(last, -1, -1):
+            rows[i] = np.maximum(rows[i], rows[i + 1] - gap[i])
+        cw[:, steep] = rows
+        return float((rows - before).max())
+
+    return raise_
 
 
 def is_buildable(hf: Heightfield, z_hi: float, max_slope_deg: float | None,
@@ -643,7 +699,8 @@ def smooth_heightfield(hf: Heightfield, tolerance: float, z_hi: float,
                        floors: tuple = (), max_departure: float | None = None,
                        max_slope_deg: float | None = None,
                        min_radius: float | None = None,
-                       exact_fits: tuple = EXACT_FITS) -> SmoothingResult:
+                       exact_fits: tuple = EXACT_FITS,
+                       wall_reach: float = 0.0) -> SmoothingResult:
     """Fit the smoothest P-spline whose node departures meet both bounds.
 
     Parameters
@@ -670,6 +727,10 @@ def smooth_heightfield(hf: Heightfield, tolerance: float, z_hi: float,
         optimum.
     exact_fits : tuple of mm
         The node tolerances that fit tries, tightest first (`EXACT_FITS`).
+    wall_reach : float, mm
+        With `max_slope_deg`: how far from each wall the smoothed face is held
+        to it (the thinnest printable wall); one grid cell at least
+        (`_wall_slopes`).
     """
     z = np.asarray(hf.z, np.float64)
     max_departure = float(tolerance if max_departure is None else max_departure)
@@ -696,7 +757,7 @@ def smooth_heightfield(hf: Heightfield, tolerance: float, z_hi: float,
     best, best_res = _largest_penalty(make, ok)
     limited_by = "departure bounds"
     if max_slope_deg is not None:
-        best, best_res, raised = _wall_slopes(make, best, hf, z, max_slope_deg, floors)
+        best, best_res, raised = _wall_slopes(make, best, hf, z, max_slope_deg, floors, wall_reach)
         if raised:
             limited_by = f"departure bounds; max_slope at the walls (raised {raised:.3g} mm at most)"
     if floors and max_slope_deg is None:  # the sensor floors, reported in the departures

@@ -246,7 +246,8 @@ def smooth_for_part(design, hf: Heightfield, exact_fits: tuple = EXACT_FITS) -> 
     """The smoothed (or exactly fitted) optical face of `design`'s part from a checked `hf`."""
     g = design.geometry
     return smooth_heightfield(hf, g.smoothing_tolerance, design.box.height, sensor_floors(design, hf),
-                              g.smoothing_max, g.max_slope, g.min_radius, exact_fits)
+                              g.smoothing_max, g.max_slope, g.min_radius, exact_fits,
+                              wall_reach=max(g.min_wall, design.verify.min_wall))
 
 
 def solid_part(design, hf: Heightfield, sm: SmoothingResult, smoothing_s: float = 0.0) -> Part:

@@ -139,6 +139,28 @@ def test_mesh_tiles_are_closed_and_add_up():
     assert sum(p.volume for p in parts) == pytest.approx(whole.volume, rel=1e-6)
 
 
+def test_a_part_whose_float32_tiles_come_out_a_millionth_short_still_tiles():
+    """manifold3d cuts in float32: a user's V valley on a zoo box (seed 34's
+    lambertian-window-1, 96 x 96 nodes) came out 1.2e-6 short of the part with every tile
+    there, and the 1e-6 check crashed `pipeline shape` with a RuntimeError."""
+    from pipeline.geometry.stage import build_part
+
+    W, D, H = 136.14292350808847, 85.63133780549781, 58.52330154350291
+    design = design_from_dict({
+        "name": "valley", "box": {"width": W, "depth": D, "height": H},
+        "sensor": {"face": "window", "center": [84.26036593040696, 48.736544119951596],
+                   "size": [10.13896084936499, 10.13896084936499]},
+        "source": {"kind": "lambertian"}, "geometry": {"efficiency_photons": 0}})
+    hf = Heightfield.from_function(W, D, 96, 96, lambda X, Y: np.clip(
+        0.2 * H + 0.8 * H * np.abs((X - W / 2) / (W / 2)), 0.0, H))
+    part = build_part(design, hf)
+    v, f = np.asarray(part.mesh.vertices), np.asarray(part.mesh.faces)
+    tiles = gdml.mesh_tiles(v, f)
+    assert len(tiles) == 4
+    total = sum(trimesh.Trimesh(pv, pf, process=False).volume for pv, pf in tiles)
+    assert total == pytest.approx(part.mesh.volume, rel=gdml.TILE_VOLUME_RTOL)
+
+
 @pytest.fixture(scope="module")
 def shaped(tmp_path_factory):
     root = tmp_path_factory.mktemp("gdml-shape")

@@ -43,6 +43,12 @@ LID_MM = 1.0
 #: 16,000 facets, ~30 times less on tiles of this size (docs/geant4.md).
 TILE_FACETS = 1000
 MAX_TILES_PER_AXIS = 16
+#: Relative difference between the tiles' volumes and the part's above which a tile
+#: counts as lost.  manifold3d cuts in float32: a user's V valley on a 136 x 86 x 59 mm
+#: zoo box (2,782 facets, four tiles) came out 1.2e-6 short with every tile there, and
+#: the 1e-6 this was crashed `pipeline shape`; the smallest tile of a part is far above
+#: 1e-4 of it (a quarter there, a corner of the flange on a 16 x 16 grid).
+TILE_VOLUME_RTOL = 1e-4
 #: Free space between the outermost volume and the world's faces, mm.
 WORLD_MARGIN_MM = 10.0
 #: The schema named in the files (what G4GDMLParser writes).
@@ -481,7 +487,7 @@ def mesh_tiles(vertices: np.ndarray, faces: np.ndarray, per_tile: int | None = N
                                np.asarray(piece.tri_verts, np.int64)))
     total = sum(m3d.Manifold(m3d.Mesh(vert_properties=np.asarray(pv, np.float32),
                                       tri_verts=np.asarray(pf, np.uint32))).volume() for pv, pf in pieces)
-    if abs(total - solid.volume()) > 1e-6 * solid.volume():
+    if abs(total - solid.volume()) > TILE_VOLUME_RTOL * solid.volume():
         raise RuntimeError(f"reflector tiles hold {total:.6g} mm^3, the part {solid.volume():.6g} mm^3")
     return pieces
 

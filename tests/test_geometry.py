@@ -622,14 +622,10 @@ def test_a_face_steep_at_a_wall_on_a_fine_grid_is_held_to_max_slope_within_a_pri
     near = np.linspace(0.0, 0.8, 41)
     X, Y = np.meshgrid(np.linspace(1.0, W - 1.0, 29), np.r_[near, D - near])
 
-    def rise_away(surface):
-        gy = surface.spline._nd(np.column_stack([X.ravel(), Y.ravel()]), nu=(0, 1)).reshape(X.shape)
-        return np.where(Y < D / 2, gy, -gy).max()
-
     held = smooth_heightfield(fine, 0.1, H, (), 1.0, 50.0, 2.0, wall_reach=0.8)
-    assert not held.exact and rise_away(held.surface) <= m * (1 + 1e-9)
+    assert not held.exact and held.surface.spline.slope(X, Y).max() <= m * (1 + 1e-9)
     one_cell = smooth_heightfield(fine, 0.1, H, (), 1.0, 50.0, 2.0)
-    assert rise_away(one_cell.surface) > np.tan(np.radians(53.0))    # the knife edge before
+    assert one_cell.surface.spline.slope(X, Y).max() > np.tan(np.radians(53.0))   # the knife edge before
     part = build_part(small_design(), fine)                            # refused before
     assert part.info["min_wall_mm"] >= 0.8
     coarse = chamfered_top(12)                     # 2.2 mm cells: the first covers 0.8 mm

@@ -46,8 +46,8 @@ MAX_TILES_PER_AXIS = 16
 #: Relative difference between the tiles' volumes and the part's above which a tile
 #: counts as lost.  manifold3d cuts in float32: a user's V valley on a 136 x 86 x 59 mm
 #: zoo box (2,782 facets, four tiles) came out 1.2e-6 short with every tile there, and
-#: the 1e-6 this was crashed `pipeline shape`; the smallest tile of a part is far above
-#: 1e-4 of it (a quarter there, a corner of the flange on a 16 x 16 grid).
+#: the 1e-6 this was crashed `pipeline shape`; a lost tile is still caught: the smallest
+#: tile is 1.3e-3 of a zoo resonance's part cut into 15 x 15 tiles, a quarter there.
 TILE_VOLUME_RTOL = 1e-4
 #: Free space between the outermost volume and the world's faces, mm.
 WORLD_MARGIN_MM = 10.0

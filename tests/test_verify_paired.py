@@ -101,6 +101,24 @@ def test_a_stray_plate_in_the_part_fails_engines_agree_where_the_two_sample_rule
     assert "engines_agree" in doc["failures"]
 
 
+def test_a_failed_export_pair_is_named_in_the_one_line(tmp_path):
+    """engines_agree fails when either pair fails, but its value is the engines' pair: a
+    part verified beside another part's geometry.json failed it saying "0.1081 standard
+    errors ..., limit 3". The line must say which pair failed, with its numbers."""
+    from pipeline.verify.report_json import failure_lines
+
+    design = _isotropic_part(tmp_path)
+    g = json.loads((tmp_path / "geometry.json").read_text())
+    fates = g["efficiency"]["smoothed"]["fates"]["detected"]
+    fates["total"] = fates["total"] // 2                     # another face's claim
+    (tmp_path / "geometry.json").write_text(json.dumps(g))
+    doc = verify(design, tmp_path / "reflector.stl", photons=PHOTONS, write=False, skip=("efficiency",))
+    agree = doc["checks"]["engines_agree"]
+    assert abs(agree["value"]) <= 3 and agree["export"]["pass"] is False and agree["status"] == "fail"
+    line = next(x for x in failure_lines(doc) if x.startswith("FAILED engines_agree"))
+    assert "the export pair failed" in line and f"geometry.json's face {fates['total']}" in line
+
+
 def test_the_face_read_back_from_a_creased_part_is_the_face_the_geometry_stage_traced(tmp_path):
     """A paraboloid cut by the box top: a plateau, so the kernel's grid is refined and most nodes
     are read by rays, those on the walls too (a ray on the wall plane slips past the edge)."""

@@ -207,4 +207,9 @@ def paired_check(result, pair: dict, tolerance: float) -> dict:
                         "face_detected": int(face_claim.detected), "value": ze,
                         "pass": bool(abs(ze) <= tolerance)}
     record["pass"] = bool(record["pass"] and record["export"]["pass"])
+    if not record["export"]["pass"]:
+        # the one line names the pair that failed: `value` is the engines' pair, which may pass
+        record["note"] = (f"the export pair failed: on geometry.json's {m} photons the part's face "
+                          f"catches {int(face_claim.detected)}, geometry.json's face {claim['detected']}: "
+                          f"{ze:+.4g} standard errors; is geometry.json beside the part its own?")
     return record

@@ -30,7 +30,8 @@ CLIP_GAP = 1e-3
 #: one solid: where a clip plane cuts the face's spline at a shallow angle, OCC's exact
 #: common of prism and box came out empty (seed 33's perfect-mirror parallel-wall-1, its
 #: fit 0.065 mm below the floor: "0 solids", and the part fell back to the 5 um fit),
-#: and with 1e-5 mm it is the one solid, of the same volume as with the plane 1 um lower.
+#: and with 1e-5 mm it is the one solid, of the volume the exact common gives with the
+#: plane 1 um lower (1e-6 mm left seed 31's resonance empty).
 #: Far below CLIP_GAP, the fits' 0.5 um and any printer's resolution.
 FUZZY_RETRIES = (1e-5, 1e-4)
 #: OCP booleans may use every core (they are the slow part of the STEP export).

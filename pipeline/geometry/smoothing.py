@@ -355,8 +355,6 @@ def _wall_slopes(make, best, hf, z, max_slope_deg: float, floors: tuple, reach_m
     no steeper (`_reach_rows`).  Returns (surface, residuals, largest raise
     in mm).
     """
-    from scipy.interpolate import BSpline
-
     m = np.tan(np.radians(max_slope_deg))
     tx, ty = best.spline.tck[0], best.spline.tck[1]
 
@@ -369,10 +367,7 @@ def _wall_slopes(make, best, hf, z, max_slope_deg: float, floors: tuple, reach_m
         else:
             pts = nodes[-1] - u * (nodes[-1] - nodes[-2])
             sign = -1.0
-        n = len(t) - 4
-        eye = np.eye(n)
-        d = np.stack([BSpline(t, eye[i], 3).derivative(1)(pts) for i in range(n)], 1) * sign
-        return d                                     # (samples, n)
+        return _slope_basis(t, pts) * sign          # (samples, n)
 
     dx0, dx1 = first_cell(tx, hf.x, 0), first_cell(tx, hf.x, -1)
     dy0, dy1 = first_cell(ty, hf.y, 0), first_cell(ty, hf.y, -1)
@@ -387,24 +382,32 @@ def _wall_slopes(make, best, hf, z, max_slope_deg: float, floors: tuple, reach_m
         c[wall, :] += delta
         return float(delta.max())
 
-    reach_x = [_reach_rows(tx, hf.x, end, reach_mm, m) for end in (0, -1)]
-    reach_y = [_reach_rows(ty, hf.y, end, reach_mm, m) for end in (0, -1)]
+    reach_x = [r for end in (0, -1) if (r := _reach_rows(tx, hf.x, end, reach_mm, m))]
+    reach_y = [r for end in (0, -1) if (r := _reach_rows(ty, hf.y, end, reach_mm, m))]
 
     def wall_lift(c):
         c = c.copy()
         most = 0.0
         for _ in range(2):  # corners: both walls
             most = max(most, raise_rows(c, dx0, 0), raise_rows(c, dx1, -1))
-            most = max([most] + [r(c) for r in reach_x if r is not None])
+            most = max([most] + [r(c) for r in reach_x])
             ct = c.T.copy()
             most = max(most, raise_rows(ct, dy0, 0), raise_rows(ct, dy1, -1))
-            most = max([most] + [r(ct) for r in reach_y if r is not None])
+            most = max([most] + [r(ct) for r in reach_y])
             c = ct.T.copy()
         lift["max"] = max(lift["max"], most)
         return c
 
     surf, res = make(best.smoothing_factor, raise_floors=bool(floors), wall_lift=wall_lift)
     return surf, res, lift["max"]
+
+
+def _slope_basis(t, pts: np.ndarray) -> np.ndarray:
+    """(samples, n): the first derivative at `pts` of each of the n cubic B-splines on knots t."""
+    from scipy.interpolate import BSpline
+
+    eye = np.eye(len(t) - 4)
+    return np.stack([BSpline(t, row, 3).derivative(1)(pts) for row in eye], 1)
 
 
 def _reach_rows(t, nodes: np.ndarray, end: int, reach_mm: float, m: float):
@@ -419,8 +422,6 @@ def _reach_rows(t, nodes: np.ndarray, end: int, reach_mm: float, m: float):
     rows, and every row on a grid whose first cell covers reach, are left as
     they are.  Returns the largest raise.
     """
-    from scipy.interpolate import BSpline
-
     span = abs(nodes[1] - nodes[0]) if end == 0 else abs(nodes[-1] - nodes[-2])
     if len(t) - len(nodes) != 6 or reach_mm <= 0.6 * span:   # not a clamped cubic, or one cell covers it
         return None
@@ -429,9 +430,7 @@ def _reach_rows(t, nodes: np.ndarray, end: int, reach_mm: float, m: float):
     cells = int(np.searchsorted(np.unique(tw), reach_mm, side="left"))   # cells starting within reach
     last = min(cells + 1, len(tw) - 6)            # derivative coefficients 0..last shape those cells
     pts = np.linspace(0.6 * span, reach_mm, 25)
-    n = len(tw) - 4
-    eye = np.eye(n)
-    d = np.stack([BSpline(tw, eye[i], 3).derivative(1)(pts) for i in range(n)], 1)   # (samples, n)
+    d = _slope_basis(tw, pts)                     # (samples, n)
     gap = m * (tw[4:4 + last + 1] - tw[1:1 + last + 1]) / 3.0        # c_{i+1} - c_i allowed, i = 0..last
 
     def raise_(c):
